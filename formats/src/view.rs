@@ -1,0 +1,68 @@
+//! The rules every typed view applies before it reads a container.
+
+use crate::container::Container;
+use crate::error::{Error, Result};
+use crate::kind::AssetKind;
+use crate::layout::entry_field;
+use crate::section::Tag;
+
+/// What a typed view of one asset kind reads: the kind, the layout major version, and the
+/// tags it knows.
+#[derive(Debug, Clone, Copy)]
+pub struct ViewSpec {
+    /// The asset kind.
+    pub kind: AssetKind,
+    /// The layout major version the view reads (any minor version of it).
+    pub major: u16,
+    /// Sections that must be present.
+    pub required: &'static [Tag],
+    /// Sections the view knows but does not need.
+    pub optional: &'static [Tag],
+}
+
+impl ViewSpec {
+    /// Applies the versioning rules of docs/format.md to `container`:
+    ///
+    /// - the header's kind is this view's kind, and its major version is this view's;
+    /// - every required section is present;
+    /// - every unknown section is optional (not marked critical); unknown optional sections
+    ///   are ignored.
+    pub fn check(&self, container: &Container) -> Result<()> {
+        let h = container.header();
+        if h.kind != self.kind {
+            return Err(Error::WrongKind {
+                expected: self.kind,
+                found: h.kind,
+            });
+        }
+        if h.kind_major != self.major {
+            return Err(Error::UnsupportedKindVersion {
+                kind: self.kind,
+                major: h.kind_major,
+                minor: h.kind_minor,
+                supported: self.major,
+            });
+        }
+        if let Some(&tag) = self.required.iter().find(|&&t| container.find(t).is_none()) {
+            return Err(Error::MissingSection {
+                kind: self.kind,
+                tag,
+            });
+        }
+        let known =
+            |t: Tag| t == Tag::MANIFEST || self.required.contains(&t) || self.optional.contains(&t);
+        if let Some(info) = container
+            .sections()
+            .iter()
+            .find(|s| s.flags.is_critical() && !known(s.tag))
+        {
+            return Err(Error::UnknownCriticalSection {
+                kind: self.kind,
+                index: info.index,
+                tag: info.tag,
+                offset: info.entry_offset + entry_field::FLAGS as u64,
+            });
+        }
+        Ok(())
+    }
+}
