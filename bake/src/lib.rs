@@ -1,1 +1,30 @@
-//! bake
+//! # seam-bake
+//!
+//! The offline side of Seam: it turns geometry into baked assets. This crate holds everything
+//! the runtime must not carry: mesh import, exact distances, fitting, quadrature and writing
+//! assets, and the `seam` command line (`src/main.rs`).
+//!
+//! - [`shapes`]: analytic shapes with exact signed distances (sphere, torus, box), for demos
+//!   and tests that need a reference with no mesh in the way.
+//! - [`grid`]: baking a dense grid of samples of any signed distance, in parallel and
+//!   deterministically.
+//!
+//! ```
+//! use seam_bake::grid::{bake_dense_grid, Precision};
+//! use seam_bake::shapes::Shape;
+//! use seam_formats::{Container, dense_grid::DenseGrid};
+//!
+//! let shape = Shape::torus();
+//! let baked = bake_dense_grid(&|p| shape.distance(p), shape.bounds().padded(0.1), 16, Precision::F32)?;
+//! let bytes = baked.writer(&baked.manifest(&shape.source_name(), shape.parameters()), Default::default())?.to_bytes()?;
+//! let container = Container::from_bytes(&bytes)?;
+//! // The torus is flat: 16 cells across, fewer along z.
+//! assert_eq!(DenseGrid::new(&container)?.nodes(), [17, 17, 6]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+#![forbid(unsafe_code)]
+#![cfg_attr(not(test), warn(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+
+pub mod grid;
+pub mod shapes;

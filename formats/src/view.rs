@@ -66,3 +66,26 @@ impl ViewSpec {
         Ok(())
     }
 }
+
+/// Runs the typed view of the container's asset kind, if this reader has one, so that the
+/// kind's own rules (counts, ranges, references between sections) are checked too. Kinds
+/// without a view in this version pass.
+///
+/// ```
+/// # use seam_formats::{Aabb, Container, Manifest};
+/// # use seam_formats::dense_grid::{self, Samples};
+/// # let v = [0.0f32; 8];
+/// # let bytes = dense_grid::writer(Aabb::new([0.0; 3], [1.0; 3]), [2, 2, 2], Samples::F32(&v),
+/// #     &Manifest::new("dense-grid"), Default::default())?.to_bytes()?;
+/// let container = Container::from_bytes(&bytes)?;
+/// seam_formats::view::validate(&container)?;
+/// # Ok::<(), seam_formats::Error>(())
+/// ```
+pub fn validate(container: &Container) -> Result<()> {
+    match container.kind() {
+        AssetKind::DenseGrid => crate::dense_grid::DenseGrid::new(container).map(|_| ()),
+        AssetKind::HpSdf | AssetKind::DensityMap | AssetKind::TetMesh | AssetKind::Other(_) => {
+            Ok(())
+        }
+    }
+}

@@ -1,1 +1,33 @@
-//! runtime
+//! # seam-runtime
+//!
+//! The lean runtime of Seam: it maps baked assets (through [`seam_formats`]) and answers
+//! queries and simulations from them. It has no mesh import, no bake code and no viewer;
+//! a game or simulator links only this crate and `seam-formats`.
+//!
+//! Modules are named after the concept they implement:
+//!
+//! - [`dense_grid`]: trilinear lookup in a dense grid, the naive baseline for the
+//!   hp-adaptive SDF of thesis chapter 5.
+//!
+//! ```
+//! use nalgebra::Point3;
+//! use seam_formats::{Aabb, Container, Manifest};
+//! use seam_formats::dense_grid::{self, Samples};
+//! use seam_runtime::dense_grid::DenseGridField;
+//!
+//! // f(x, y, z) = x on a 2×2×2 grid over the unit cube.
+//! let values = [0.0f32, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0];
+//! let bytes = dense_grid::writer(Aabb::new([0.0; 3], [1.0; 3]), [2, 2, 2],
+//!     Samples::F32(&values), &Manifest::new("dense-grid"), Default::default())?.to_bytes()?;
+//! let container = Container::from_bytes(&bytes)?;
+//! let field = DenseGridField::from_container(&container)?;
+//! assert_eq!(field.value(&Point3::new(0.25, 0.5, 0.5)), Some(0.25));
+//! # Ok::<(), seam_formats::Error>(())
+//! ```
+
+#![forbid(unsafe_code)]
+#![cfg_attr(not(test), warn(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+
+pub mod dense_grid;
+
+pub use seam_formats;

@@ -1,0 +1,117 @@
+//! Command-line parsing and dispatch of `seam`.
+
+mod bake;
+mod demo;
+mod info;
+mod pack;
+mod verify;
+
+use std::path::Path;
+
+use clap::{Parser, Subcommand};
+use seam_formats::Container;
+
+/// Bake triangle meshes and analytic shapes into physics assets, and inspect and check them.
+#[derive(Debug, Parser)]
+#[command(
+    name = "seam",
+    version,
+    after_help = "Exit codes: 0 success, 1 a failed check (damaged or invalid file), \
+                  2 a usage or input error.\n\n\
+                  Examples:\n  \
+                  seam demo -o seam-demo\n  \
+                  seam bake grid --shape torus --resolution 64 -o torus.seam\n  \
+                  seam info torus.seam --json\n  \
+                  seam verify torus.seam\n  \
+                  seam pack torus.seam -o torus.packed.seam"
+)]
+pub(crate) struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print an asset's kind, versions, sections and manifest.
+    Info(info::Args),
+    /// Validate an asset completely, checksums included (exit 1 when damaged).
+    Verify(verify::Args),
+    /// Rewrite an asset with every section zstd-compressed, for shipping.
+    Pack(pack::PackArgs),
+    /// Rewrite an asset with every section stored raw, for zero-copy mapping.
+    Unpack(pack::UnpackArgs),
+    /// Bake an asset.
+    #[command(subcommand)]
+    Bake(bake::Command),
+    /// Bake the demo assets into a directory and describe them.
+    Demo(demo::Args),
+}
+
+/// A failed command: the message and the exit code.
+pub(crate) struct Failure {
+    pub(crate) code: u8,
+    pub(crate) error: anyhow::Error,
+}
+
+/// Exit code of a failed check: a damaged or invalid file.
+pub(crate) const EXIT_CHECK: u8 = 1;
+/// Exit code of a usage or input error.
+pub(crate) const EXIT_INPUT: u8 = 2;
+
+impl Failure {
+    /// A usage or input error (exit code 2).
+    pub(crate) fn input(error: impl Into<anyhow::Error>) -> Failure {
+        Failure {
+            code: EXIT_INPUT,
+            error: error.into(),
+        }
+    }
+
+    /// A failed check (exit code 1).
+    pub(crate) fn check(error: impl Into<anyhow::Error>) -> Failure {
+        Failure {
+            code: EXIT_CHECK,
+            error: error.into(),
+        }
+    }
+
+    /// A container error: damage is a failed check, anything else an input error.
+    pub(crate) fn container(error: seam_formats::Error, path: &Path) -> Failure {
+        let code = if error.is_damage() {
+            EXIT_CHECK
+        } else {
+            EXIT_INPUT
+        };
+        Failure {
+            code,
+            error: anyhow::Error::new(error).context(format!("{}", path.display())),
+        }
+    }
+}
+
+pub(crate) type CliResult<T = ()> = Result<T, Failure>;
+
+/// Opens a container, classifying failures for the exit code.
+pub(crate) fn open(path: &Path) -> CliResult<Container> {
+    Container::open(path).map_err(|e| match e {
+        // The path is already in the message of I/O errors.
+        e @ seam_formats::Error::Io { .. } => Failure::input(e),
+        e => Failure::container(e, path),
+    })
+}
+
+/// Maps a failure to write `path` to an input error that names it.
+pub(crate) fn write_error(path: &Path) -> impl FnOnce(seam_formats::Error) -> Failure + '_ {
+    move |e| Failure::input(anyhow::Error::new(e).context(format!("writing {}", path.display())))
+}
+
+pub(crate) fn run(cli: Cli) -> CliResult {
+    match cli.command {
+        Command::Info(args) => info::run(&args),
+        Command::Verify(args) => verify::run(&args),
+        Command::Pack(args) => pack::run_pack(&args),
+        Command::Unpack(args) => pack::run_unpack(&args),
+        Command::Bake(cmd) => bake::run(cmd),
+        Command::Demo(args) => demo::run(&args),
+    }
+}

@@ -1,0 +1,207 @@
+//! Analytic shapes with exact signed distance functions.
+//!
+//! Negative inside, positive outside, and exact (the Euclidean distance to the surface, not a
+//! bound), so they serve as references for every distance field Seam bakes.
+
+use serde_json::{Map, Value, json};
+use seam_formats::Aabb;
+
+/// A closed analytic shape centred at the origin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Shape {
+    /// A sphere of the given radius.
+    Sphere {
+        /// Radius.
+        radius: f64,
+    },
+    /// A torus around the z axis.
+    Torus {
+        /// Distance from the centre to the tube's centre line.
+        major: f64,
+        /// Radius of the tube.
+        minor: f64,
+    },
+    /// An axis-aligned box.
+    Box {
+        /// Half the side lengths.
+        half: [f64; 3],
+    },
+}
+
+impl Shape {
+    /// The unit sphere scaled to radius 0.8 (fits the thesis' [-1, 1]³ setup).
+    pub const fn sphere() -> Shape {
+        Shape::Sphere { radius: 0.8 }
+    }
+
+    /// A torus with major radius 0.6 and tube radius 0.25.
+    pub const fn torus() -> Shape {
+        Shape::Torus {
+            major: 0.6,
+            minor: 0.25,
+        }
+    }
+
+    /// A box of 1.6 × 1.0 × 0.6.
+    pub const fn cuboid() -> Shape {
+        Shape::Box {
+            half: [0.8, 0.5, 0.3],
+        }
+    }
+
+    /// The shape's name: `sphere`, `torus` or `box`.
+    pub const fn name(&self) -> &'static str {
+        match self {
+            Shape::Sphere { .. } => "sphere",
+            Shape::Torus { .. } => "torus",
+            Shape::Box { .. } => "box",
+        }
+    }
+
+    /// How the shape is named as a source in manifests: `shape:torus`.
+    pub fn source_name(&self) -> String {
+        format!("shape:{}", self.name())
+    }
+
+    /// The shape's parameters, for manifests.
+    pub fn parameters(&self) -> Map<String, Value> {
+        let v = match *self {
+            Shape::Sphere { radius } => json!({ "shape": "sphere", "radius": radius }),
+            Shape::Torus { major, minor } => {
+                json!({ "shape": "torus", "major_radius": major, "minor_radius": minor })
+            }
+            Shape::Box { half } => json!({ "shape": "box", "half_extents": half }),
+        };
+        match v {
+            Value::Object(m) => m,
+            _ => Map::new(),
+        }
+    }
+
+    /// The exact signed distance from `p` to the surface.
+    ///
+    /// ```
+    /// use seam_bake::shapes::Shape;
+    /// let s = Shape::Sphere { radius: 1.0 };
+    /// assert_eq!(s.distance([3.0, 0.0, 0.0]), 2.0);
+    /// assert_eq!(s.distance([0.0, 0.0, 0.0]), -1.0);
+    /// ```
+    pub fn distance(&self, p: [f64; 3]) -> f64 {
+        let [x, y, z] = p;
+        match *self {
+            Shape::Sphere { radius } => (x * x + y * y + z * z).sqrt() - radius,
+            Shape::Torus { major, minor } => {
+                let ring = (x * x + y * y).sqrt() - major;
+                (ring * ring + z * z).sqrt() - minor
+            }
+            Shape::Box { half } => {
+                let q = [x.abs() - half[0], y.abs() - half[1], z.abs() - half[2]];
+                let outside = q.map(|v| v.max(0.0));
+                let outside = (outside[0] * outside[0]
+                    + outside[1] * outside[1]
+                    + outside[2] * outside[2])
+                    .sqrt();
+                let inside = q[0].max(q[1]).max(q[2]).min(0.0);
+                outside + inside
+            }
+        }
+    }
+
+    /// The tight bounding box of the shape.
+    pub fn bounds(&self) -> Aabb {
+        match *self {
+            Shape::Sphere { radius } => Aabb::new([-radius; 3], [radius; 3]),
+            Shape::Torus { major, minor } => {
+                let r = major + minor;
+                Aabb::new([-r, -r, -minor], [r, r, minor])
+            }
+            Shape::Box { half } => Aabb::new(half.map(|h| -h), half),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute-force distance to a densely sampled surface, as an independent reference.
+    fn sampled_distance(points: &[[f64; 3]], p: [f64; 3]) -> f64 {
+        points
+            .iter()
+            .map(|q| ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt())
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn torus_surface(major: f64, minor: f64, n: usize) -> Vec<[f64; 3]> {
+        let mut pts = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                let u = std::f64::consts::TAU * i as f64 / n as f64;
+                let v = std::f64::consts::TAU * j as f64 / n as f64;
+                let r = major + minor * v.cos();
+                pts.push([r * u.cos(), r * u.sin(), minor * v.sin()]);
+            }
+        }
+        pts
+    }
+
+    fn box_surface(half: [f64; 3], n: usize) -> Vec<[f64; 3]> {
+        let mut pts = Vec::new();
+        for a in 0..3 {
+            for sign in [-1.0, 1.0] {
+                for i in 0..=n {
+                    for j in 0..=n {
+                        let (b, c) = ((a + 1) % 3, (a + 2) % 3);
+                        let mut p = [0.0; 3];
+                        p[a] = sign * half[a];
+                        p[b] = -half[b] + 2.0 * half[b] * i as f64 / n as f64;
+                        p[c] = -half[c] + 2.0 * half[c] * j as f64 / n as f64;
+                        pts.push(p);
+                    }
+                }
+            }
+        }
+        pts
+    }
+
+    #[test]
+    fn distances_match_sampled_surfaces() {
+        let probes = [
+            [0.0, 0.0, 0.0],
+            [0.9, 0.1, 0.05],
+            [0.3, -0.7, 0.2],
+            [1.5, 1.2, -0.9],
+            [0.05, 0.05, 0.6],
+        ];
+        let torus = Shape::torus();
+        let Shape::Torus { major, minor } = torus else { unreachable!() };
+        let tpts = torus_surface(major, minor, 400);
+        let cuboid = Shape::cuboid();
+        let Shape::Box { half } = cuboid else { unreachable!() };
+        let bpts = box_surface(half, 200);
+        for p in probes {
+            let t = torus.distance(p).abs();
+            assert!((t - sampled_distance(&tpts, p)).abs() < 2e-3, "torus at {p:?}");
+            let b = cuboid.distance(p).abs();
+            assert!((b - sampled_distance(&bpts, p)).abs() < 1e-2, "box at {p:?}");
+        }
+    }
+
+    #[test]
+    fn signs_and_bounds() {
+        for shape in [Shape::sphere(), Shape::torus(), Shape::cuboid()] {
+            let b = shape.bounds();
+            // The corners of the bounding box are not inside, and points just beyond the box
+            // on each axis are outside.
+            assert!(shape.distance(b.min) >= 0.0 && shape.distance(b.max) >= 0.0);
+            for a in 0..3 {
+                let mut p = [0.0; 3];
+                p[a] = b.max[a] + 1e-6;
+                assert!(shape.distance(p) > 0.0, "{} axis {a}", shape.name());
+            }
+        }
+        assert!(Shape::torus().distance([0.6, 0.0, 0.0]) < 0.0);
+        assert!(Shape::torus().distance([0.0, 0.0, 0.0]) > 0.0);
+        assert!(Shape::cuboid().distance([0.0, 0.0, 0.0]) < 0.0);
+    }
+}

@@ -1,0 +1,162 @@
+//! End-to-end tests of the `seam` binary: exit codes, outputs and damage detection.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn seam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_seam"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn seam_in(dir: &Path, env: &[(&str, &str)], args: &[&str]) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_seam"));
+    cmd.current_dir(dir).args(args);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().unwrap()
+}
+
+fn text(o: &[u8]) -> String {
+    String::from_utf8_lossy(o).into_owned()
+}
+
+fn demo(dir: &Path) -> std::path::PathBuf {
+    let out = seam_in(dir, &[], &["demo", "-o", "demo"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    dir.join("demo").join("torus-grid.seam")
+}
+
+#[test]
+fn demo_bakes_and_describes_the_torus() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = seam_in(dir.path(), &[], &["demo", "-o", "demo"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("kind:     dense-grid"), "{stdout}");
+    assert!(stdout.contains("samples"), "{stdout}");
+    assert!(dir.path().join("demo/torus-grid.seam").is_file());
+}
+
+#[test]
+fn info_json_describes_every_section() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = demo(dir.path());
+    let out = seam(&["info", file.to_str().unwrap(), "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["kind"], "dense-grid");
+    assert_eq!(v["format_version"], "1.0");
+    let tags: Vec<&str> = v["sections"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["tag"].as_str().unwrap())
+        .collect();
+    assert_eq!(tags, ["manifest", "domain", "nodes", "samples"]);
+    assert_eq!(v["manifest"]["source"]["name"], "shape:torus");
+    assert_eq!(v["file_length"], std::fs::metadata(&file).unwrap().len());
+}
+
+#[test]
+fn verify_passes_a_sound_file_and_names_the_damaged_section() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = demo(dir.path());
+    let out = seam(&["verify", file.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("OK"));
+
+    // Flip one bit in the middle of the samples section.
+    let c = seam_formats::Container::open(&file).unwrap();
+    let info = *c.info(seam_formats::Tag::new("samples")).unwrap();
+    drop(c);
+    let mut bytes = std::fs::read(&file).unwrap();
+    let at = (info.offset + info.stored_len / 2) as usize;
+    bytes[at] ^= 0x10;
+    let damaged = dir.path().join("damaged.seam");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let out = seam(&["verify", damaged.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = text(&out.stderr);
+    assert!(stderr.contains("`samples`") && stderr.contains("damaged"), "{stderr}");
+
+    let out = seam(&["verify", damaged.to_str().unwrap(), "--json"]);
+    assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], false);
+
+    // A truncated file is damaged too.
+    let truncated = dir.path().join("truncated.seam");
+    std::fs::write(&truncated, &bytes[..bytes.len() - 1]).unwrap();
+    let out = seam(&["verify", truncated.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("truncated"));
+
+    // Packing a damaged file is refused and writes nothing.
+    let packed = dir.path().join("packed.seam");
+    let out = seam(&["pack", damaged.to_str().unwrap(), "-o", packed.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(!packed.exists());
+}
+
+#[test]
+fn pack_and_unpack_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = demo(dir.path());
+    let packed = dir.path().join("packed.seam");
+    let raw = dir.path().join("raw.seam");
+    let out = seam(&["pack", file.to_str().unwrap(), "-o", packed.to_str().unwrap(), "--level", "19"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let p = seam_formats::Container::open(&packed).unwrap();
+    p.verify().unwrap();
+    assert!(p.sections().iter().all(|s| s.compression == seam_formats::Compression::Zstd));
+    assert!(p.file_len() < std::fs::metadata(&file).unwrap().len() / 2);
+    assert!(seam(&["verify", packed.to_str().unwrap()]).status.success());
+    let out = seam(&["unpack", packed.to_str().unwrap(), "-o", raw.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(std::fs::read(&raw).unwrap(), std::fs::read(&file).unwrap());
+    // In place works too: the old file stays mapped while the new one is renamed over it.
+    let out = seam(&["pack", raw.to_str().unwrap(), "-o", raw.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(seam(&["verify", raw.to_str().unwrap()]).status.success());
+}
+
+#[test]
+fn baking_is_deterministic_across_thread_counts() {
+    let dir = tempfile::tempdir().unwrap();
+    let bake = |threads: &str, name: &str| {
+        let out = seam_in(
+            dir.path(),
+            &[("RAYON_NUM_THREADS", threads)],
+            &["bake", "grid", "--shape", "box", "--resolution", "40", "--precision", "f64",
+              "--compress", "-o", name],
+        );
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        std::fs::read(dir.path().join(name)).unwrap()
+    };
+    assert_eq!(bake("1", "one.seam"), bake("2", "two.seam"));
+}
+
+#[test]
+fn usage_and_input_errors_exit_2_without_output() {
+    let dir = tempfile::tempdir().unwrap();
+    assert_eq!(seam(&[]).status.code(), Some(2));
+    assert_eq!(seam(&["info"]).status.code(), Some(2));
+    assert_eq!(seam(&["bake", "grid", "--shape", "cone", "-o", "x.seam"]).status.code(), Some(2));
+    let missing = seam(&["verify", "/nonexistent/file.seam"]);
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(text(&missing.stderr).contains("/nonexistent/file.seam"));
+    let out = seam_in(dir.path(), &[], &["bake", "grid", "--shape", "torus", "--resolution", "0", "-o", "r0.seam"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("resolution"));
+    let out = seam_in(dir.path(), &[], &["bake", "grid", "--shape", "torus", "-o", "no/such/dir/t.seam"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no partial output");
+    // A file that is not a container is a failed check, not a crash.
+    std::fs::write(dir.path().join("text.seam"), b"hello, this is not a container at all, not even close to one; it goes on for a while so the header length is reached. padding padding padding!").unwrap();
+    let out = seam_in(dir.path(), &[], &["info", "text.seam"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(text(&out.stderr).contains("not a Seam container"), "{}", text(&out.stderr));
+}
