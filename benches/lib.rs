@@ -1,1 +1,24 @@
-//! benches
+//! Helpers shared by Seam's criterion benchmarks (`cargo bench -p seam-benches`).
+
+use std::path::{Path, PathBuf};
+
+/// Resident memory of this process in bytes (Linux `/proc/self/statm`), `None` elsewhere.
+pub fn resident_bytes() -> Option<u64> {
+    let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+    let pages: u64 = statm.split_whitespace().nth(1)?.parse().ok()?;
+    Some(pages * 4096)
+}
+
+/// Where benches put their scratch files: `$SEAM_BENCH_DIR`, or the system temp directory.
+pub fn scratch_dir() -> PathBuf {
+    std::env::var_os("SEAM_BENCH_DIR").map_or_else(std::env::temp_dir, PathBuf::from)
+}
+
+/// Writes a raw container with one `f32` section of `len_bytes` zero bytes.
+pub fn write_zero_container(path: &Path, len_bytes: usize) -> seam_formats::Result<u64> {
+    use seam_formats::{AssetKind, ContainerWriter, Manifest, SectionOptions, Tag};
+    let zeros = vec![0f32; len_bytes / 4];
+    let mut w = ContainerWriter::new(AssetKind::Other(1000), (1, 0), &Manifest::new("blob"));
+    w.add(Tag::new("blob"), &zeros, SectionOptions::RAW)?;
+    w.write_atomic(path)
+}

@@ -139,7 +139,8 @@ impl BakedGrid {
         });
         m.domain = Some(self.domain);
         m.parameters = parameters;
-        m.parameters.insert("nodes".into(), self.nodes.to_vec().into());
+        m.parameters
+            .insert("nodes".into(), self.nodes.to_vec().into());
         m.parameters.insert(
             "precision".into(),
             match self.samples {
@@ -169,10 +170,17 @@ mod tests {
     #[test]
     fn node_layout_and_values() {
         let domain = Aabb::new([0.0, 0.0, 0.0], [2.0, 1.0, 0.5]);
-        let g = bake_dense_grid(&|p| p[0] + 10.0 * p[1] + 100.0 * p[2], domain, 4, Precision::F64)
-            .unwrap();
+        let g = bake_dense_grid(
+            &|p| p[0] + 10.0 * p[1] + 100.0 * p[2],
+            domain,
+            4,
+            Precision::F64,
+        )
+        .unwrap();
         assert_eq!(g.nodes, [5, 3, 2]);
-        let OwnedSamples::F64(s) = &g.samples else { unreachable!() };
+        let OwnedSamples::F64(s) = &g.samples else {
+            unreachable!()
+        };
         assert_eq!(s.len(), 30);
         // Node (i, j, k) = (3, 2, 1) at (1.5, 1.0, 0.5).
         assert_eq!(s[3 + 5 * (2 + 3)], 1.5 + 10.0 + 50.0);
@@ -193,14 +201,25 @@ mod tests {
     fn same_bytes_for_any_thread_count() {
         let shape = Shape::torus();
         let bake = |threads: usize| {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
             pool.install(|| {
-                let g = bake_dense_grid(&|p| shape.distance(p), shape.bounds().padded(0.1), 24, Precision::F32)
-                    .unwrap();
-                g.writer(&g.manifest("shape:torus", shape.parameters()), SectionOptions::ZSTD)
-                    .unwrap()
-                    .to_bytes()
-                    .unwrap()
+                let g = bake_dense_grid(
+                    &|p| shape.distance(p),
+                    shape.bounds().padded(0.1),
+                    24,
+                    Precision::F32,
+                )
+                .unwrap();
+                g.writer(
+                    &g.manifest("shape:torus", shape.parameters()),
+                    SectionOptions::ZSTD,
+                )
+                .unwrap()
+                .to_bytes()
+                .unwrap()
             })
         };
         let one = bake(1);

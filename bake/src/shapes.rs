@@ -3,8 +3,8 @@
 //! Negative inside, positive outside, and exact (the Euclidean distance to the surface, not a
 //! bound), so they serve as references for every distance field Seam bakes.
 
-use serde_json::{Map, Value, json};
 use seam_formats::Aabb;
+use serde_json::{Map, Value, json};
 
 /// A closed analytic shape centred at the origin.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,10 +97,9 @@ impl Shape {
             Shape::Box { half } => {
                 let q = [x.abs() - half[0], y.abs() - half[1], z.abs() - half[2]];
                 let outside = q.map(|v| v.max(0.0));
-                let outside = (outside[0] * outside[0]
-                    + outside[1] * outside[1]
-                    + outside[2] * outside[2])
-                    .sqrt();
+                let outside =
+                    (outside[0] * outside[0] + outside[1] * outside[1] + outside[2] * outside[2])
+                        .sqrt();
                 let inside = q[0].max(q[1]).max(q[2]).min(0.0);
                 outside + inside
             }
@@ -174,16 +173,26 @@ mod tests {
             [0.05, 0.05, 0.6],
         ];
         let torus = Shape::torus();
-        let Shape::Torus { major, minor } = torus else { unreachable!() };
+        let Shape::Torus { major, minor } = torus else {
+            unreachable!()
+        };
         let tpts = torus_surface(major, minor, 400);
         let cuboid = Shape::cuboid();
-        let Shape::Box { half } = cuboid else { unreachable!() };
+        let Shape::Box { half } = cuboid else {
+            unreachable!()
+        };
         let bpts = box_surface(half, 200);
         for p in probes {
             let t = torus.distance(p).abs();
-            assert!((t - sampled_distance(&tpts, p)).abs() < 2e-3, "torus at {p:?}");
+            assert!(
+                (t - sampled_distance(&tpts, p)).abs() < 2e-3,
+                "torus at {p:?}"
+            );
             let b = cuboid.distance(p).abs();
-            assert!((b - sampled_distance(&bpts, p)).abs() < 1e-2, "box at {p:?}");
+            assert!(
+                (b - sampled_distance(&bpts, p)).abs() < 1e-2,
+                "box at {p:?}"
+            );
         }
     }
 

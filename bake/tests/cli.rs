@@ -80,7 +80,10 @@ fn verify_passes_a_sound_file_and_names_the_damaged_section() {
     let out = seam(&["verify", damaged.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
     let stderr = text(&out.stderr);
-    assert!(stderr.contains("`samples`") && stderr.contains("damaged"), "{stderr}");
+    assert!(
+        stderr.contains("`samples`") && stderr.contains("damaged"),
+        "{stderr}"
+    );
 
     let out = seam(&["verify", damaged.to_str().unwrap(), "--json"]);
     assert_eq!(out.status.code(), Some(1));
@@ -96,7 +99,12 @@ fn verify_passes_a_sound_file_and_names_the_damaged_section() {
 
     // Packing a damaged file is refused and writes nothing.
     let packed = dir.path().join("packed.seam");
-    let out = seam(&["pack", damaged.to_str().unwrap(), "-o", packed.to_str().unwrap()]);
+    let out = seam(&[
+        "pack",
+        damaged.to_str().unwrap(),
+        "-o",
+        packed.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(1));
     assert!(!packed.exists());
 }
@@ -107,14 +115,30 @@ fn pack_and_unpack_round_trip() {
     let file = demo(dir.path());
     let packed = dir.path().join("packed.seam");
     let raw = dir.path().join("raw.seam");
-    let out = seam(&["pack", file.to_str().unwrap(), "-o", packed.to_str().unwrap(), "--level", "19"]);
+    let out = seam(&[
+        "pack",
+        file.to_str().unwrap(),
+        "-o",
+        packed.to_str().unwrap(),
+        "--level",
+        "19",
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let p = seam_formats::Container::open(&packed).unwrap();
     p.verify().unwrap();
-    assert!(p.sections().iter().all(|s| s.compression == seam_formats::Compression::Zstd));
+    assert!(
+        p.sections()
+            .iter()
+            .all(|s| s.compression == seam_formats::Compression::Zstd)
+    );
     assert!(p.file_len() < std::fs::metadata(&file).unwrap().len() / 2);
     assert!(seam(&["verify", packed.to_str().unwrap()]).status.success());
-    let out = seam(&["unpack", packed.to_str().unwrap(), "-o", raw.to_str().unwrap()]);
+    let out = seam(&[
+        "unpack",
+        packed.to_str().unwrap(),
+        "-o",
+        raw.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(std::fs::read(&raw).unwrap(), std::fs::read(&file).unwrap());
     // In place works too: the old file stays mapped while the new one is renamed over it.
@@ -130,8 +154,19 @@ fn baking_is_deterministic_across_thread_counts() {
         let out = seam_in(
             dir.path(),
             &[("RAYON_NUM_THREADS", threads)],
-            &["bake", "grid", "--shape", "box", "--resolution", "40", "--precision", "f64",
-              "--compress", "-o", name],
+            &[
+                "bake",
+                "grid",
+                "--shape",
+                "box",
+                "--resolution",
+                "40",
+                "--precision",
+                "f64",
+                "--compress",
+                "-o",
+                name,
+            ],
         );
         assert!(out.status.success(), "{}", text(&out.stderr));
         std::fs::read(dir.path().join(name)).unwrap()
@@ -144,19 +179,56 @@ fn usage_and_input_errors_exit_2_without_output() {
     let dir = tempfile::tempdir().unwrap();
     assert_eq!(seam(&[]).status.code(), Some(2));
     assert_eq!(seam(&["info"]).status.code(), Some(2));
-    assert_eq!(seam(&["bake", "grid", "--shape", "cone", "-o", "x.seam"]).status.code(), Some(2));
+    assert_eq!(
+        seam(&["bake", "grid", "--shape", "cone", "-o", "x.seam"])
+            .status
+            .code(),
+        Some(2)
+    );
     let missing = seam(&["verify", "/nonexistent/file.seam"]);
     assert_eq!(missing.status.code(), Some(2));
     assert!(text(&missing.stderr).contains("/nonexistent/file.seam"));
-    let out = seam_in(dir.path(), &[], &["bake", "grid", "--shape", "torus", "--resolution", "0", "-o", "r0.seam"]);
+    let out = seam_in(
+        dir.path(),
+        &[],
+        &[
+            "bake",
+            "grid",
+            "--shape",
+            "torus",
+            "--resolution",
+            "0",
+            "-o",
+            "r0.seam",
+        ],
+    );
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("resolution"));
-    let out = seam_in(dir.path(), &[], &["bake", "grid", "--shape", "torus", "-o", "no/such/dir/t.seam"]);
+    let out = seam_in(
+        dir.path(),
+        &[],
+        &[
+            "bake",
+            "grid",
+            "--shape",
+            "torus",
+            "-o",
+            "no/such/dir/t.seam",
+        ],
+    );
     assert_eq!(out.status.code(), Some(2));
-    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no partial output");
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "no partial output"
+    );
     // A file that is not a container is a failed check, not a crash.
     std::fs::write(dir.path().join("text.seam"), b"hello, this is not a container at all, not even close to one; it goes on for a while so the header length is reached. padding padding padding!").unwrap();
     let out = seam_in(dir.path(), &[], &["info", "text.seam"]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("not a Seam container"), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("not a Seam container"),
+        "{}",
+        text(&out.stderr)
+    );
 }

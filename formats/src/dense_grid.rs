@@ -142,13 +142,14 @@ impl<'a> DenseGrid<'a> {
                 ));
             }
         };
-        let expected = u64::from(nx) * u64::from(ny) * u64::from(nz);
-        if samples.len() as u64 != expected {
+        let expected = node_count(nodes);
+        if Some(samples.len() as u64) != expected {
             return Err(invalid(
                 SAMPLES,
                 format!(
-                    "holds {} samples, but {nx}×{ny}×{nz} nodes need {expected}",
-                    samples.len()
+                    "holds {} samples, but {nx}×{ny}×{nz} nodes need {}",
+                    samples.len(),
+                    expected.map_or_else(|| "more than 2^64".to_owned(), |n| n.to_string())
                 ),
             ));
         }
@@ -187,6 +188,13 @@ impl<'a> DenseGrid<'a> {
     }
 }
 
+/// `nx·ny·nz`, `None` when it overflows (three `u32` can reach 2^96).
+fn node_count([nx, ny, nz]: [u32; 3]) -> Option<u64> {
+    u64::from(nx)
+        .checked_mul(u64::from(ny))?
+        .checked_mul(u64::from(nz))
+}
+
 /// A writer for a dense grid. `manifest.kind` must be `dense-grid`; the domain is also
 /// recorded in the manifest.
 pub fn writer<'a>(
@@ -196,8 +204,9 @@ pub fn writer<'a>(
     manifest: &Manifest,
     options: SectionOptions,
 ) -> Result<ContainerWriter<'a>> {
-    let expected = nodes.iter().map(|&n| u64::from(n)).product::<u64>();
-    if nodes.iter().any(|&n| n < 2) || samples.len() as u64 != expected || !domain.is_proper() {
+    let expected = node_count(nodes);
+    if nodes.iter().any(|&n| n < 2) || Some(samples.len() as u64) != expected || !domain.is_proper()
+    {
         return Err(Error::Build {
             problem: format!(
                 "a dense grid needs a proper domain and nx·ny·nz samples with every n ≥ 2 \

@@ -37,11 +37,13 @@ pub(crate) enum PrecisionArg {
 }
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "The domain is the shape's bounding box enlarged by --padding on every \
+#[command(
+    after_help = "The domain is the shape's bounding box enlarged by --padding on every \
                         side; the longest axis gets --resolution cells and the others as many \
                         as keep cells near cubic. Samples are exact signed distances (negative \
                         inside).\n\n\
-                        Example:\n  seam bake grid --shape torus --resolution 64 -o torus.seam")]
+                        Example:\n  seam bake grid --shape torus --resolution 64 -o torus.seam"
+)]
 pub(crate) struct GridArgs {
     /// The analytic shape to sample.
     #[arg(long, value_enum)]

@@ -6,9 +6,11 @@ use super::bake::{GridArgs, bake_grid};
 use super::{CliResult, Failure, info, open};
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Bakes the dense signed distance grid of a torus into DIR and prints \
+#[command(
+    after_help = "Bakes the dense signed distance grid of a torus into DIR and prints \
                         what `seam info` prints about it.\n\n\
-                        Example:\n  cargo run --release -p seam-bake -- demo -o seam-demo")]
+                        Example:\n  cargo run --release -p seam-bake -- demo -o seam-demo"
+)]
 pub(crate) struct Args {
     /// Directory for the demo's assets (created if missing).
     #[arg(short, long, default_value = "seam-demo")]

@@ -9,7 +9,9 @@ use serde_json::{Value, json};
 use super::{CliResult, Failure, open};
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Examples:\n  seam info torus.seam\n  seam info torus.seam --json | jq .sections")]
+#[command(
+    after_help = "Examples:\n  seam info torus.seam\n  seam info torus.seam --json | jq .sections"
+)]
 pub(crate) struct Args {
     /// The asset file.
     file: PathBuf,
@@ -105,7 +107,11 @@ pub(crate) fn describe(c: &Container) -> String {
             HumanBytes(s.stored_len).to_string(),
             HumanBytes(s.uncompressed_len).to_string(),
             s.compression,
-            if s.flags.is_critical() { "critical" } else { "-" }
+            if s.flags.is_critical() {
+                "critical"
+            } else {
+                "-"
+            }
         );
     }
     let _ = writeln!(out, "manifest:");

@@ -8,10 +8,12 @@ use seam_formats::{Compression, ContainerWriter};
 use super::{CliResult, Failure, open, write_error};
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Every section is stored zstd-compressed; readers decompress them at \
+#[command(
+    after_help = "Every section is stored zstd-compressed; readers decompress them at \
                         open. The manifest, tags and order are kept, so `seam unpack` restores \
                         the raw file byte for byte.\n\n\
-                        Example:\n  seam pack torus.seam -o torus.packed.seam --level 19")]
+                        Example:\n  seam pack torus.seam -o torus.packed.seam --level 19"
+)]
 pub(crate) struct PackArgs {
     /// The asset file.
     file: PathBuf,
@@ -25,8 +27,10 @@ pub(crate) struct PackArgs {
 }
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Every section is stored raw, so the runtime maps it without a copy.\n\n\
-                        Example:\n  seam unpack torus.packed.seam -o torus.seam")]
+#[command(
+    after_help = "Every section is stored raw, so the runtime maps it without a copy.\n\n\
+                        Example:\n  seam unpack torus.packed.seam -o torus.seam"
+)]
 pub(crate) struct UnpackArgs {
     /// The asset file.
     file: PathBuf,

@@ -8,11 +8,13 @@ use serde_json::json;
 use super::{CliResult, Failure, open};
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Checks the header, the section table, every section's checksum and the \
+#[command(
+    after_help = "Checks the header, the section table, every section's checksum and the \
                         rules of the asset kind.\n\
                         Exit codes: 0 sound, 1 damaged (the reason names the section), 2 usage \
                         or input error.\n\n\
-                        Example:\n  seam verify torus.seam")]
+                        Example:\n  seam verify torus.seam"
+)]
 pub(crate) struct Args {
     /// The asset file.
     file: PathBuf,
@@ -27,7 +29,10 @@ pub(crate) fn run(args: &Args) -> CliResult {
         Ok(c) => c,
         Err(f) => {
             if args.json && f.code == super::EXIT_CHECK {
-                println!("{}", json!({ "file": path, "ok": false, "errors": [format!("{:#}", f.error)] }));
+                println!(
+                    "{}",
+                    json!({ "file": path, "ok": false, "errors": [format!("{:#}", f.error)] })
+                );
             }
             return Err(f);
         }

@@ -1,0 +1,36 @@
+//! What both targets do with a container that opened.
+
+use seam_formats::dense_grid::{DenseGrid, Samples};
+use seam_formats::{Container, ReadOptions};
+
+/// A small decompression limit keeps the fuzzer fast and its memory bounded.
+pub const OPTIONS: ReadOptions = ReadOptions {
+    max_decompressed_bytes: 64 << 20,
+};
+
+/// Reads everything a consumer could read: every section's bytes, the checksums, the manifest,
+/// and every typed view with all of its accessors.
+pub fn exercise(c: &Container) {
+    let _ = c.verify_all();
+    let _ = seam_formats::view::validate(c);
+    let mut sum = 0u64;
+    for s in c.sections() {
+        sum = sum.wrapping_add(c.data(s).iter().map(|&b| u64::from(b)).sum::<u64>());
+        sum = sum.wrapping_add(c.stored(s).len() as u64);
+        let _ = c.section::<f64>(s.tag);
+        let _ = c.section::<[u32; 3]>(s.tag);
+        let _ = c.section_pod::<u64>(s.tag);
+    }
+    let _ = c.manifest().to_pretty_json();
+    if let Ok(g) = DenseGrid::new(c) {
+        let [nx, ny, nz] = g.nodes();
+        let last = g.node_index(nx - 1, ny - 1, nz - 1);
+        let v = match g.samples() {
+            Samples::F32(s) => s.get(last).map(|&x| f64::from(x)),
+            Samples::F64(s) => s.get(last).copied(),
+        };
+        assert!(v.is_some(), "the last node of a validated grid must exist");
+        sum = sum.wrapping_add(g.spacing()[0].to_bits());
+    }
+    std::hint::black_box(sum);
+}
