@@ -40,6 +40,7 @@ fn every_truncation_is_an_error() {
                 "truncated to {len} bytes gave {err}"
             );
         }
+        println!("{compression:?}: {} truncations, all refused", bytes.len());
         // Appended bytes are caught too.
         let mut longer = bytes.clone();
         longer.push(0);
@@ -72,6 +73,7 @@ fn every_bit_flip_of_header_and_table_is_an_error_at_open() {
             }
         }
         assert_eq!(flips, end * 8);
+        println!("{compression:?}: {flips} header and table bit flips, all refused at open");
     }
 }
 
@@ -81,6 +83,7 @@ fn every_data_byte_flip_is_caught_and_names_its_section() {
         let bytes = common::sample_grid(compression);
         let sections = Container::from_bytes(&bytes).unwrap().sections().to_vec();
         let end = table_end(&bytes);
+        let mut flips = 0;
         for byte in end..bytes.len() {
             // Padding between sections belongs to no section; the format ignores it.
             let Some(section) = section_of(&sections, byte) else {
@@ -89,6 +92,7 @@ fn every_data_byte_flip_is_caught_and_names_its_section() {
             for bit in 0..8 {
                 let mut damaged = bytes.clone();
                 damaged[byte] ^= 1 << bit;
+                flips += 1;
                 let Err(err) = check(&damaged) else {
                     panic!(
                         "flip of byte {byte} bit {bit} in `{}` ({compression:?}) was not caught",
@@ -109,6 +113,7 @@ fn every_data_byte_flip_is_caught_and_names_its_section() {
                 }
             }
         }
+        println!("{compression:?}: {flips} data bit flips, all caught and located");
     }
 }
 
