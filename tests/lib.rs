@@ -41,3 +41,37 @@ pub fn write_zero_container(path: &std::path::Path, len_bytes: usize) -> seam_fo
 #[doc = include_str!("../README.md")]
 #[cfg(doctest)]
 pub struct ReadmeDoctests;
+
+/// Container bytes of an hp-SDF built from `phi` on `domain` (field frame = query frame).
+pub fn hp_bytes(
+    phi: &dyn seam_bake::hp_fit::SignedDistance,
+    domain: seam_formats::Aabb,
+    options: &seam_bake::hp_fit::HpOptions,
+    precision: seam_bake::sdf_bake::Precision,
+) -> (Vec<u8>, seam_bake::hp_fit::HpField) {
+    use seam_formats::hp_sdf::FrameMap;
+    let field = seam_bake::hp_fit::build(phi, domain, options, &mut |_| {}).expect("build");
+    let bytes = seam_bake::sdf_bake::with_writer(
+        &field,
+        FrameMap::IDENTITY,
+        FrameMap::IDENTITY,
+        precision,
+        &seam_formats::Manifest::new("hp-sdf"),
+        |w| w.to_bytes(),
+    )
+    .expect("write");
+    (bytes, field)
+}
+
+/// Options that stop at an RMS error `rms` over `domain`, without nearness weighting.
+pub fn rms_options(rms: f64, domain: &seam_formats::Aabb) -> seam_bake::hp_fit::HpOptions {
+    use seam_bake::hp_fit::{HpOptions, Nearness, StopMeasure};
+    let e = domain.extent();
+    HpOptions {
+        base_grid: [4, 4, 4],
+        tolerance: rms * rms * e[0] * e[1] * e[2],
+        nearness: Nearness::None,
+        stop_on: StopMeasure::Unweighted,
+        ..HpOptions::default()
+    }
+}

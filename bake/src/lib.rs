@@ -29,5 +29,12 @@
     warn(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod continuity;
+pub mod distance;
 pub mod grid;
+pub mod hp_fit;
+pub mod mesh;
+pub mod mesh_check;
+pub mod quadrature;
+pub mod sdf_bake;
 pub mod shapes;

@@ -26,6 +26,14 @@ pub enum Shape {
         /// Half the side lengths.
         half: [f64; 3],
     },
+    /// A capsule around the z axis: the points within `radius` of the segment
+    /// `(0, 0, ±half_length)`.
+    Capsule {
+        /// Half the length of the axis segment.
+        half_length: f64,
+        /// Radius.
+        radius: f64,
+    },
 }
 
 impl Shape {
@@ -49,12 +57,21 @@ impl Shape {
         }
     }
 
-    /// The shape's name: `sphere`, `torus` or `box`.
+    /// A capsule of length 1.6 (axis 1.0) and radius 0.3.
+    pub const fn capsule() -> Shape {
+        Shape::Capsule {
+            half_length: 0.5,
+            radius: 0.3,
+        }
+    }
+
+    /// The shape's name: `sphere`, `torus`, `box` or `capsule`.
     pub const fn name(&self) -> &'static str {
         match self {
             Shape::Sphere { .. } => "sphere",
             Shape::Torus { .. } => "torus",
             Shape::Box { .. } => "box",
+            Shape::Capsule { .. } => "capsule",
         }
     }
 
@@ -71,6 +88,10 @@ impl Shape {
                 json!({ "shape": "torus", "major_radius": major, "minor_radius": minor })
             }
             Shape::Box { half } => json!({ "shape": "box", "half_extents": half }),
+            Shape::Capsule {
+                half_length,
+                radius,
+            } => json!({ "shape": "capsule", "half_length": half_length, "radius": radius }),
         };
         match v {
             Value::Object(m) => m,
@@ -103,6 +124,13 @@ impl Shape {
                 let inside = q[0].max(q[1]).max(q[2]).min(0.0);
                 outside + inside
             }
+            Shape::Capsule {
+                half_length,
+                radius,
+            } => {
+                let dz = z - z.clamp(-half_length, half_length);
+                (x * x + y * y + dz * dz).sqrt() - radius
+            }
         }
     }
 
@@ -115,6 +143,13 @@ impl Shape {
                 Aabb::new([-r, -r, -minor], [r, r, minor])
             }
             Shape::Box { half } => Aabb::new(half.map(|h| -h), half),
+            Shape::Capsule {
+                half_length,
+                radius,
+            } => Aabb::new(
+                [-radius, -radius, -half_length - radius],
+                [radius, radius, half_length + radius],
+            ),
         }
     }
 }
@@ -198,7 +233,12 @@ mod tests {
 
     #[test]
     fn signs_and_bounds() {
-        for shape in [Shape::sphere(), Shape::torus(), Shape::cuboid()] {
+        for shape in [
+            Shape::sphere(),
+            Shape::torus(),
+            Shape::cuboid(),
+            Shape::capsule(),
+        ] {
             let b = shape.bounds();
             // The corners of the bounding box are not inside, and points just beyond the box
             // on each axis are outside.
@@ -212,5 +252,7 @@ mod tests {
         assert!(Shape::torus().distance([0.6, 0.0, 0.0]) < 0.0);
         assert!(Shape::torus().distance([0.0, 0.0, 0.0]) > 0.0);
         assert!(Shape::cuboid().distance([0.0, 0.0, 0.0]) < 0.0);
+        assert_eq!(Shape::capsule().distance([0.0, 0.0, 1.0]), 0.2);
+        assert_eq!(Shape::capsule().distance([0.5, 0.0, 0.1]), 0.2);
     }
 }

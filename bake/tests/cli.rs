@@ -232,3 +232,162 @@ fn usage_and_input_errors_exit_2_without_output() {
         text(&out.stderr)
     );
 }
+
+fn shared_meshes() -> Option<std::path::PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/assets/meshes");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("notice: {} is absent; skipping", dir.display());
+        None
+    }
+}
+
+#[test]
+fn bake_sdf_and_query_a_mesh() {
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let out = seam_in(
+        dir.path(),
+        &[],
+        &[
+            "bake",
+            "sdf",
+            meshes.join("spot.obj").to_str().unwrap(),
+            "-o",
+            "spot.seam",
+            "--tolerance",
+            "3e-3",
+            "--base-grid",
+            "4",
+            "--verify",
+            "2000",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert!(
+        stdout.contains("measured on 2000 random points"),
+        "{stdout}"
+    );
+    let file = dir.path().join("spot.seam");
+    assert!(seam(&["verify", file.to_str().unwrap()]).status.success());
+    let info = seam(&["info", file.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(v["kind"], "hp-sdf");
+    assert_eq!(
+        v["manifest"]["parameters"]["base_grid"],
+        serde_json::json!([4, 4, 4])
+    );
+    assert!(v["manifest"]["stats"]["verified_rms"].as_f64().unwrap() < 6e-3);
+    assert_eq!(v["manifest"]["source"]["name"], "spot.obj");
+
+    // Queries in the mesh's own units: spot's bounding box centre is inside, a far point
+    // outside at about its distance.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_seam"))
+        .args(["query", file.to_str().unwrap(), "--gradient"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let stdin = child.stdin.as_mut().unwrap();
+        stdin.write_all(b"0 0.1 0.2\n10, 0, 0\n").unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let lines: Vec<Vec<f64>> = text(&out.stdout)
+        .lines()
+        .map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(lines.len(), 2);
+    assert!(lines[0][0] < 0.0, "{lines:?}");
+    // At least the distance to the bounding box (x = 0.4716), at most that plus the box.
+    assert!(lines[1][0] > 9.52 && lines[1][0] < 9.75, "{lines:?}");
+    assert!((lines[1][1] - 1.0).abs() < 0.05, "{lines:?}");
+
+    // A bad line is an input error naming the line.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_seam"))
+        .args(["query", file.to_str().unwrap()])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        child
+            .stdin
+            .as_mut()
+            .unwrap()
+            .write_all(b"0 0 0\n1 two 3\n")
+            .unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("line 2"));
+}
+
+#[test]
+fn bad_meshes_exit_2_without_output_unless_winding_is_asked_for() {
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = meshes.join("suzanne.obj");
+    let out = seam_in(
+        dir.path(),
+        &[],
+        &[
+            "bake",
+            "sdf",
+            mesh.to_str().unwrap(),
+            "-o",
+            "s.seam",
+            "--tolerance",
+            "1e-2",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("42 boundary edges") && stderr.contains("non-manifold"),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("suzanne.obj") && stderr.contains("--sign winding"),
+        "{stderr}"
+    );
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "no output"
+    );
+    let out = seam_in(
+        dir.path(),
+        &[],
+        &[
+            "bake",
+            "sdf",
+            mesh.to_str().unwrap(),
+            "-o",
+            "s.seam",
+            "--tolerance",
+            "1e-2",
+            "--sign",
+            "winding",
+            "--verify",
+            "0",
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(dir.path().join("s.seam").is_file());
+    // A file that is not a mesh is an input error too.
+    std::fs::write(dir.path().join("x.obj"), b"v 1 2\nf 1 2 3\n").unwrap();
+    let out = seam_in(dir.path(), &[], &["bake", "sdf", "x.obj", "-o", "x.seam"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!dir.path().join("x.seam").exists());
+}

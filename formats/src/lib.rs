@@ -46,6 +46,7 @@ pub mod container;
 pub mod dense_grid;
 pub mod error;
 pub mod geometry;
+pub mod hp_sdf;
 pub mod kind;
 pub mod layout;
 pub mod manifest;

@@ -84,8 +84,7 @@ impl ViewSpec {
 pub fn validate(container: &Container) -> Result<()> {
     match container.kind() {
         AssetKind::DenseGrid => crate::dense_grid::DenseGrid::new(container).map(|_| ()),
-        AssetKind::HpSdf | AssetKind::DensityMap | AssetKind::TetMesh | AssetKind::Other(_) => {
-            Ok(())
-        }
+        AssetKind::HpSdf => crate::hp_sdf::HpSdfView::new(container).map(|_| ()),
+        AssetKind::DensityMap | AssetKind::TetMesh | AssetKind::Other(_) => Ok(()),
     }
 }

@@ -6,8 +6,10 @@
 //!
 //! Modules are named after the concept they implement:
 //!
+//! - [`legendre`]: normalized Legendre polynomials and the tensor-product basis (Eq. 5.4).
+//! - [`sdf`]: constant-time queries of hp-adaptive signed distance fields (chapter 5).
 //! - [`dense_grid`]: trilinear lookup in a dense grid, the naive baseline for the
-//!   hp-adaptive SDF of thesis chapter 5.
+//!   hp-adaptive SDF.
 //!
 //! ```
 //! use nalgebra::Point3;
@@ -32,5 +34,7 @@
 )]
 
 pub mod dense_grid;
+pub mod legendre;
+pub mod sdf;
 
 pub use seam_formats;

@@ -13,6 +13,8 @@ use super::{CliResult, Failure, write_error};
 
 #[derive(Debug, Subcommand)]
 pub(crate) enum Command {
+    /// Bake a triangle mesh into an hp-adaptive signed distance field (thesis chapter 5).
+    Sdf(super::bake_sdf::SdfArgs),
     /// Bake a dense grid of signed distance samples (the naive baseline of the hp-SDF).
     Grid(GridArgs),
 }
@@ -26,6 +28,8 @@ pub(crate) enum ShapeArg {
     Torus,
     /// Box of 1.6 × 1.0 × 0.6.
     Box,
+    /// Capsule around z, axis length 1.0, radius 0.3.
+    Capsule,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -67,6 +71,7 @@ pub(crate) struct GridArgs {
 
 pub(crate) fn run(cmd: Command) -> CliResult {
     match cmd {
+        Command::Sdf(args) => super::bake_sdf::run(&args),
         Command::Grid(args) => {
             bake_grid(&args)?;
             Ok(())
@@ -80,6 +85,7 @@ pub(crate) fn bake_grid(args: &GridArgs) -> CliResult<u64> {
         ShapeArg::Sphere => Shape::sphere(),
         ShapeArg::Torus => Shape::torus(),
         ShapeArg::Box => Shape::cuboid(),
+        ShapeArg::Capsule => Shape::capsule(),
     };
     if !(args.padding.is_finite() && args.padding >= 0.0 && args.padding <= 10.0) {
         return Err(Failure::input(anyhow::anyhow!(

@@ -1,9 +1,11 @@
 //! Command-line parsing and dispatch of `seam`.
 
 mod bake;
+mod bake_sdf;
 mod demo;
 mod info;
 mod pack;
+mod query;
 mod verify;
 
 use std::path::Path;
@@ -23,6 +25,8 @@ use seam_formats::Container;
                   seam bake grid --shape torus --resolution 64 -o torus.seam\n  \
                   seam info torus.seam --json\n  \
                   seam verify torus.seam\n  \
+                  seam bake sdf bunny.obj -o bunny.seam\n  \
+                  printf '0 0 0\\n' | seam query bunny.seam --gradient\n  \
                   seam pack torus.seam -o torus.packed.seam"
 )]
 pub(crate) struct Cli {
@@ -43,6 +47,8 @@ enum Command {
     /// Bake an asset.
     #[command(subcommand)]
     Bake(bake::Command),
+    /// Answer signed distance queries from an hp-SDF for points on standard input.
+    Query(query::Args),
     /// Bake the demo assets into a directory and describe them.
     Demo(demo::Args),
 }
@@ -112,6 +118,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Pack(args) => pack::run_pack(&args),
         Command::Unpack(args) => pack::run_unpack(&args),
         Command::Bake(cmd) => bake::run(cmd),
+        Command::Query(args) => query::run(&args),
         Command::Demo(args) => demo::run(&args),
     }
 }

@@ -1,0 +1,598 @@
+//! The `hp-sdf` asset kind: an hp-adaptive signed distance field (thesis chapter 5).
+//!
+//! A regular base grid of `nx × ny × nz` cells covers the domain; each base cell is the root
+//! of an octree. Every leaf holds a polynomial of total degree `p ≤ p_max` in the tensor
+//! product basis of normalized Legendre polynomials (Eq. 5.4), stored as its
+//! `nc(p) = (p+1)(p+2)(p+3)/6` coefficients.
+//!
+//! Sections (layout version 1.0, docs/format.md "Asset kind hp-sdf"):
+//!
+//! | tag         | type       | count        | content |
+//! |-------------|------------|--------------|---------|
+//! | `domain`    | f64x3      | 2            | the field's domain, min and max corner, in the field frame |
+//! | `grid`      | u32        | 3            | base cells per axis `[nx, ny, nz]`, each ≥ 1 |
+//! | `limits`    | u32        | 2            | `[p_max, l_max]` the bake used; bounds every degree and depth |
+//! | `nodes`     | u32        | ≥ nx·ny·nz   | octree nodes; the first nx·ny·nz are the roots of the base cells (x fastest) |
+//! | `leaves`    | u64        | leaf count   | per leaf: `offset << 8 | degree`, offset = prefix sum of nc(degree) |
+//! | `coeffs`    | f64 or f32 | Σ nc(degree) | the coefficients of every leaf, leaf after leaf |
+//! | `querymap`  | f64        | 4            | `[s, tx, ty, tz]`: field point = s · query point + t |
+//! | `meshmap`   | f64        | 4            | `[s, tx, ty, tz]`: field point = s · mesh point + t |
+//!
+//! A node is a leaf when bit 31 is set; its low 31 bits are the leaf index. Otherwise the node
+//! is the index of the first of its 8 children, stored consecutively; child `k` covers the
+//! octant with `x` upper half if `k & 1`, `y` if `k & 2`, `z` if `k & 4`.
+//!
+//! Within a leaf of box `[a, b]`, a point maps to `t = 2 (x − a)/(b − a) − 1 ∈ [−1, 1]³` and
+//! the field is `f = Σ c_abc φ_a(t_x) φ_b(t_y) φ_c(t_z)` with `φ_k = √((2k+1)/2) L_k` and the
+//! coefficients in the order `for a in 0..=p, for b in 0..=p−a, for c in 0..=p−a−b`.
+
+use crate::container::Container;
+use crate::error::{Error, Result};
+use crate::geometry::Aabb;
+use crate::kind::AssetKind;
+use crate::manifest::Manifest;
+use crate::section::{ElementType, Tag};
+use crate::view::ViewSpec;
+use crate::writer::{ContainerWriter, SectionOptions};
+
+/// Layout version (major, minor) written by this crate.
+pub const VERSION: (u16, u16) = (1, 0);
+/// `domain`: min and max corner, `f64x3` × 2.
+pub const DOMAIN: Tag = Tag::new("domain");
+/// `grid`: base cells per axis, `u32` × 3.
+pub const GRID: Tag = Tag::new("grid");
+/// `limits`: `[p_max, l_max]`, `u32` × 2.
+pub const LIMITS: Tag = Tag::new("limits");
+/// `nodes`: the octree, `u32`.
+pub const NODES: Tag = Tag::new("nodes");
+/// `leaves`: packed coefficient offset and degree per leaf, `u64`.
+pub const LEAVES: Tag = Tag::new("leaves");
+/// `coeffs`: the coefficients, `f64` or `f32`.
+pub const COEFFS: Tag = Tag::new("coeffs");
+/// `querymap`: query frame → field frame, `f64` × 4.
+pub const QUERY_MAP: Tag = Tag::new("querymap");
+/// `meshmap`: mesh frame → field frame, `f64` × 4.
+pub const MESH_MAP: Tag = Tag::new("meshmap");
+
+/// The rules of the kind.
+pub const SPEC: ViewSpec = ViewSpec {
+    kind: AssetKind::HpSdf,
+    major: VERSION.0,
+    required: &[
+        DOMAIN, GRID, LIMITS, NODES, LEAVES, COEFFS, QUERY_MAP, MESH_MAP,
+    ],
+    optional: &[],
+};
+
+/// Bit 31 of a node marks a leaf.
+pub const LEAF_BIT: u32 = 1 << 31;
+/// Highest polynomial degree a file may hold.
+pub const MAX_DEGREE: u32 = 32;
+/// Deepest octree level a file may hold (a level-31 cell is 2⁻³¹ of its base cell).
+pub const MAX_DEPTH: u32 = 30;
+
+/// Number of coefficients of a polynomial of total degree ≤ `p` in three variables:
+/// `nc(p) = (p+1)(p+2)(p+3)/6`.
+///
+/// ```
+/// assert_eq!(seam_formats::hp_sdf::coefficient_count(0), 1);
+/// assert_eq!(seam_formats::hp_sdf::coefficient_count(2), 10);
+/// assert_eq!(seam_formats::hp_sdf::coefficient_count(30), 5456);
+/// ```
+pub const fn coefficient_count(p: u32) -> u64 {
+    let p = p as u64;
+    (p + 1) * (p + 2) * (p + 3) / 6
+}
+
+/// Packs a leaf's coefficient offset and degree.
+pub const fn pack_leaf(offset: u64, degree: u32) -> u64 {
+    (offset << 8) | degree as u64
+}
+
+/// A leaf's coefficient offset and degree.
+pub const fn unpack_leaf(leaf: u64) -> (u64, u32) {
+    (leaf >> 8, (leaf & 0xff) as u32)
+}
+
+/// Coefficients in the precision they are stored in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Coeffs<'a> {
+    /// Double precision (the default).
+    F64(&'a [f64]),
+    /// Single precision (half the memory).
+    F32(&'a [f32]),
+}
+
+impl Coeffs<'_> {
+    /// Number of coefficients.
+    pub fn len(&self) -> usize {
+        match self {
+            Coeffs::F64(c) => c.len(),
+            Coeffs::F32(c) => c.len(),
+        }
+    }
+
+    /// `true` when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// An affine map `x ↦ s·x + t` between frames (uniform scale, then translation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameMap {
+    /// Uniform scale, > 0.
+    pub scale: f64,
+    /// Translation.
+    pub translation: [f64; 3],
+}
+
+impl FrameMap {
+    /// The identity map.
+    pub const IDENTITY: FrameMap = FrameMap {
+        scale: 1.0,
+        translation: [0.0; 3],
+    };
+
+    /// Applies the map.
+    pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|a| self.scale * p[a] + self.translation[a])
+    }
+
+    /// The inverse map.
+    pub fn inverse(&self) -> FrameMap {
+        FrameMap {
+            scale: 1.0 / self.scale,
+            translation: self.translation.map(|t| -t / self.scale),
+        }
+    }
+
+    fn to_array(self) -> [f64; 4] {
+        [
+            self.scale,
+            self.translation[0],
+            self.translation[1],
+            self.translation[2],
+        ]
+    }
+}
+
+/// A validated, zero-copy view of an `hp-sdf` container.
+///
+/// Validation checks every structural invariant, so that evaluation cannot index out of
+/// bounds or loop: every child index is in range and every node is reached exactly once from
+/// the roots (a tree, no cycles, no sharing), every leaf is referenced exactly once, depths
+/// are ≤ `l_max`, degrees ≤ `p_max`, the coefficient offsets are the prefix sums of the leaf
+/// sizes and end exactly at the end of `coeffs`, every coefficient is finite, and the frame
+/// maps have finite, positive scales.
+#[derive(Debug, Clone, Copy)]
+pub struct HpSdfView<'a> {
+    domain: Aabb,
+    grid: [u32; 3],
+    p_max: u32,
+    l_max: u32,
+    nodes: &'a [u32],
+    leaves: &'a [u64],
+    coeffs: Coeffs<'a>,
+    query_map: FrameMap,
+    mesh_map: FrameMap,
+}
+
+impl<'a> HpSdfView<'a> {
+    /// Validates `container` as an hp-SDF and borrows its sections.
+    pub fn new(container: &'a Container) -> Result<HpSdfView<'a>> {
+        SPEC.check(container)?;
+        let invalid = |tag: Tag, problem: String| Error::InvalidAsset {
+            kind: AssetKind::HpSdf,
+            tag,
+            offset: container.find(tag).map_or(0, |s| s.offset),
+            problem,
+        };
+        let domain = container.section::<[f64; 3]>(DOMAIN)?;
+        let &[min, max] = domain else {
+            return Err(invalid(
+                DOMAIN,
+                format!("holds {} points, expected 2", domain.len()),
+            ));
+        };
+        let domain = Aabb::new(min, max);
+        if !domain.is_proper() {
+            return Err(invalid(
+                DOMAIN,
+                format!("{min:?}..{max:?} is not a proper box"),
+            ));
+        }
+        let grid = container.section::<u32>(GRID)?;
+        let &[nx, ny, nz] = grid else {
+            return Err(invalid(
+                GRID,
+                format!("holds {} counts, expected 3", grid.len()),
+            ));
+        };
+        let grid = [nx, ny, nz];
+        let n_base = u64::from(nx)
+            .checked_mul(u64::from(ny))
+            .and_then(|v| v.checked_mul(u64::from(nz)));
+        let limits = container.section::<u32>(LIMITS)?;
+        let &[p_max, l_max] = limits else {
+            return Err(invalid(
+                LIMITS,
+                format!("holds {} values, expected 2", limits.len()),
+            ));
+        };
+        if p_max > MAX_DEGREE || l_max > MAX_DEPTH {
+            return Err(invalid(
+                LIMITS,
+                format!(
+                    "p_max {p_max} and l_max {l_max} must be at most {MAX_DEGREE} and {MAX_DEPTH}"
+                ),
+            ));
+        }
+        let nodes = container.section::<u32>(NODES)?;
+        let leaves = container.section::<u64>(LEAVES)?;
+        let n_base = match n_base {
+            Some(n) if grid.iter().all(|&g| g >= 1) && n <= nodes.len() as u64 => n as usize,
+            _ => {
+                return Err(invalid(
+                    GRID,
+                    format!(
+                        "{grid:?} base cells need as many root nodes, but there are {}",
+                        nodes.len()
+                    ),
+                ));
+            }
+        };
+        check_tree(nodes, n_base, leaves.len(), l_max).map_err(|p| invalid(NODES, p))?;
+        let info = container.info(COEFFS)?;
+        let coeffs = match info.element_type {
+            ElementType::F64 => Coeffs::F64(container.section::<f64>(COEFFS)?),
+            ElementType::F32 => Coeffs::F32(container.section::<f32>(COEFFS)?),
+            other => {
+                return Err(invalid(
+                    COEFFS,
+                    format!("holds {other}, expected f64 or f32"),
+                ));
+            }
+        };
+        check_leaves(leaves, p_max, coeffs.len() as u64).map_err(|p| invalid(LEAVES, p))?;
+        let finite = match coeffs {
+            Coeffs::F64(c) => c.iter().position(|v| !v.is_finite()),
+            Coeffs::F32(c) => c.iter().position(|v| !v.is_finite()),
+        };
+        if let Some(i) = finite {
+            return Err(invalid(COEFFS, format!("coefficient {i} is not finite")));
+        }
+        let map = |tag: Tag| -> Result<FrameMap> {
+            let m = container.section::<f64>(tag)?;
+            match *m {
+                [s, tx, ty, tz]
+                    if s.is_finite() && s > 0.0 && [tx, ty, tz].iter().all(|t| t.is_finite()) =>
+                {
+                    Ok(FrameMap {
+                        scale: s,
+                        translation: [tx, ty, tz],
+                    })
+                }
+                _ => Err(invalid(
+                    tag,
+                    format!("{m:?} is not [scale > 0, tx, ty, tz] with finite values"),
+                )),
+            }
+        };
+        Ok(HpSdfView {
+            domain,
+            grid,
+            p_max,
+            l_max,
+            nodes,
+            leaves,
+            coeffs,
+            query_map: map(QUERY_MAP)?,
+            mesh_map: map(MESH_MAP)?,
+        })
+    }
+
+    /// The domain in the field frame.
+    pub fn domain(&self) -> Aabb {
+        self.domain
+    }
+    /// Base cells per axis.
+    pub fn grid(&self) -> [u32; 3] {
+        self.grid
+    }
+    /// Largest degree any leaf may have.
+    pub fn p_max(&self) -> u32 {
+        self.p_max
+    }
+    /// Largest depth any leaf may have.
+    pub fn l_max(&self) -> u32 {
+        self.l_max
+    }
+    /// The octree nodes (see the module documentation).
+    pub fn nodes(&self) -> &'a [u32] {
+        self.nodes
+    }
+    /// The packed leaves.
+    pub fn leaves(&self) -> &'a [u64] {
+        self.leaves
+    }
+    /// The coefficients.
+    pub fn coeffs(&self) -> Coeffs<'a> {
+        self.coeffs
+    }
+    /// Query frame → field frame.
+    pub fn query_map(&self) -> FrameMap {
+        self.query_map
+    }
+    /// Mesh frame → field frame.
+    pub fn mesh_map(&self) -> FrameMap {
+        self.mesh_map
+    }
+}
+
+/// Checks that the nodes form one tree per root, reaching every node and every leaf exactly
+/// once, with depth ≤ `l_max`. Iterative (no recursion, so no stack overflow on hostile
+/// files); memory: one bit per node and per leaf.
+fn check_tree(
+    nodes: &[u32],
+    n_base: usize,
+    n_leaves: usize,
+    l_max: u32,
+) -> std::result::Result<(), String> {
+    let mut seen_node = vec![0u64; nodes.len().div_ceil(64)];
+    let mut seen_leaf = vec![0u64; n_leaves.div_ceil(64)];
+    let mark = |bits: &mut [u64], i: usize| -> bool {
+        let (w, b) = (i / 64, 1u64 << (i % 64));
+        match bits.get_mut(w) {
+            Some(word) if *word & b == 0 => {
+                *word |= b;
+                true
+            }
+            _ => false,
+        }
+    };
+    let mut stack: Vec<(usize, u32)> = (0..n_base).rev().map(|r| (r, 0)).collect();
+    let mut visited = 0usize;
+    let mut leaves = 0usize;
+    while let Some((i, depth)) = stack.pop() {
+        if !mark(&mut seen_node, i) {
+            return Err(format!(
+                "node {i} is reached twice (the nodes do not form a tree)"
+            ));
+        }
+        visited += 1;
+        let node = nodes[i];
+        if node & LEAF_BIT != 0 {
+            let leaf = (node & !LEAF_BIT) as usize;
+            if leaf >= n_leaves {
+                return Err(format!(
+                    "node {i} names leaf {leaf}, but there are {n_leaves} leaves"
+                ));
+            }
+            if !mark(&mut seen_leaf, leaf) {
+                return Err(format!("leaf {leaf} is named by two nodes"));
+            }
+            leaves += 1;
+        } else {
+            let first = node as usize;
+            if first < n_base || first.checked_add(8).is_none_or(|end| end > nodes.len()) {
+                return Err(format!(
+                    "node {i} names children {first}..{} outside {n_base}..{}",
+                    first.saturating_add(8),
+                    nodes.len()
+                ));
+            }
+            if depth >= l_max {
+                return Err(format!(
+                    "node {i} at depth {depth} has children beyond l_max {l_max}"
+                ));
+            }
+            stack.extend((first..first + 8).rev().map(|c| (c, depth + 1)));
+        }
+    }
+    if visited != nodes.len() {
+        return Err(format!(
+            "{} of {} nodes are not reached from the roots",
+            nodes.len() - visited,
+            nodes.len()
+        ));
+    }
+    if leaves != n_leaves {
+        return Err(format!(
+            "{} of {n_leaves} leaves are not named by any node",
+            n_leaves - leaves
+        ));
+    }
+    Ok(())
+}
+
+/// Checks degrees and that the offsets are the prefix sums of the leaf sizes.
+fn check_leaves(leaves: &[u64], p_max: u32, n_coeffs: u64) -> std::result::Result<(), String> {
+    let mut expected = 0u64;
+    for (i, &leaf) in leaves.iter().enumerate() {
+        let (offset, degree) = unpack_leaf(leaf);
+        if degree > p_max {
+            return Err(format!("leaf {i} has degree {degree} above p_max {p_max}"));
+        }
+        if offset != expected {
+            return Err(format!(
+                "leaf {i} starts at coefficient {offset}, expected {expected}"
+            ));
+        }
+        expected += coefficient_count(degree);
+    }
+    if expected != n_coeffs {
+        return Err(format!(
+            "the leaves hold {expected} coefficients, but `coeffs` has {n_coeffs}"
+        ));
+    }
+    Ok(())
+}
+
+/// Coefficients to write, in the precision they are stored in.
+#[derive(Debug, Clone, Copy)]
+pub enum CoeffsRef<'a> {
+    /// Double precision.
+    F64(&'a [f64]),
+    /// Single precision.
+    F32(&'a [f32]),
+}
+
+/// The parts of an hp-SDF to write.
+#[derive(Debug, Clone, Copy)]
+pub struct HpSdfParts<'a> {
+    /// Domain in the field frame.
+    pub domain: Aabb,
+    /// Base cells per axis.
+    pub grid: [u32; 3],
+    /// `[p_max, l_max]`.
+    pub limits: [u32; 2],
+    /// Octree nodes.
+    pub nodes: &'a [u32],
+    /// Packed leaves.
+    pub leaves: &'a [u64],
+    /// Coefficients.
+    pub coeffs: CoeffsRef<'a>,
+    /// Query frame → field frame.
+    pub query_map: FrameMap,
+    /// Mesh frame → field frame.
+    pub mesh_map: FrameMap,
+}
+
+/// A writer for an hp-SDF. `manifest.kind` must be `hp-sdf`.
+pub fn writer<'a>(
+    parts: &HpSdfParts<'a>,
+    manifest: &Manifest,
+    options: SectionOptions,
+) -> Result<ContainerWriter<'a>> {
+    let mut manifest = manifest.clone();
+    manifest.domain = Some(parts.domain);
+    let o = options.critical();
+    let mut w = ContainerWriter::new(AssetKind::HpSdf, VERSION, &manifest);
+    w.add_owned(DOMAIN, vec![parts.domain.min, parts.domain.max], o)?;
+    w.add_owned(GRID, parts.grid.to_vec(), o)?;
+    w.add_owned(LIMITS, parts.limits.to_vec(), o)?;
+    w.add(NODES, parts.nodes, o)?;
+    w.add(LEAVES, parts.leaves, o)?;
+    match parts.coeffs {
+        CoeffsRef::F64(c) => w.add(COEFFS, c, o)?,
+        CoeffsRef::F32(c) => w.add(COEFFS, c, o)?,
+    };
+    w.add_owned(QUERY_MAP, parts.query_map.to_array().to_vec(), o)?;
+    w.add_owned(MESH_MAP, parts.mesh_map.to_array().to_vec(), o)?;
+    Ok(w)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn single_leaf(degree: u32) -> Vec<u8> {
+        let n = coefficient_count(degree) as usize;
+        let coeffs = vec![0.5f64; n];
+        let parts = HpSdfParts {
+            domain: Aabb::new([-1.0; 3], [1.0; 3]),
+            grid: [1, 1, 1],
+            limits: [4, 2],
+            nodes: &[LEAF_BIT],
+            leaves: &[pack_leaf(0, degree)],
+            coeffs: CoeffsRef::F64(&coeffs),
+            query_map: FrameMap::IDENTITY,
+            mesh_map: FrameMap::IDENTITY,
+        };
+        writer(&parts, &Manifest::new("hp-sdf"), SectionOptions::RAW)
+            .unwrap()
+            .to_bytes()
+            .unwrap()
+    }
+
+    fn with_nodes(nodes: &[u32], leaves: &[u64], n_coeffs: usize) -> Result<()> {
+        let coeffs = vec![0.0f64; n_coeffs];
+        let parts = HpSdfParts {
+            domain: Aabb::new([-1.0; 3], [1.0; 3]),
+            grid: [1, 1, 1],
+            limits: [4, 3],
+            nodes,
+            leaves,
+            coeffs: CoeffsRef::F64(&coeffs),
+            query_map: FrameMap::IDENTITY,
+            mesh_map: FrameMap::IDENTITY,
+        };
+        let bytes = writer(&parts, &Manifest::new("hp-sdf"), SectionOptions::RAW)?.to_bytes()?;
+        let c = Container::from_bytes(&bytes)?;
+        HpSdfView::new(&c).map(|_| ())
+    }
+
+    #[test]
+    fn a_valid_tree_opens() {
+        let c = Container::from_bytes(&single_leaf(2)).unwrap();
+        let v = HpSdfView::new(&c).unwrap();
+        assert_eq!(v.coeffs().len(), 10);
+        // One root split into 8 leaves of degree 1 (4 coefficients each).
+        let mut nodes = vec![1u32];
+        nodes.extend((0..8).map(|i| LEAF_BIT | i));
+        let leaves: Vec<u64> = (0..8).map(|i| pack_leaf(4 * i, 1)).collect();
+        with_nodes(&nodes, &leaves, 32).unwrap();
+    }
+
+    fn refused(nodes: &[u32], leaves: &[u64], n_coeffs: usize, why: &str) {
+        let err = with_nodes(nodes, leaves, n_coeffs).unwrap_err().to_string();
+        assert!(err.contains(why), "expected `{why}`, got: {err}");
+    }
+
+    #[test]
+    fn structural_damage_is_refused() {
+        let leaves: Vec<u64> = (0..8).map(|i| pack_leaf(4 * i, 1)).collect();
+        let mut nodes = vec![1u32];
+        nodes.extend((0..8).map(|i| LEAF_BIT | i));
+        // A cycle: a child points back to the block of the root's children.
+        let mut cyc = nodes.clone();
+        cyc[3] = 1;
+        refused(&cyc, &leaves, 32, "reached twice");
+        // A child block out of range.
+        let mut far = nodes.clone();
+        far[0] = 5;
+        refused(&far, &leaves, 32, "outside");
+        // A leaf named twice.
+        let mut twice = nodes.clone();
+        twice[2] = LEAF_BIT;
+        refused(&twice, &leaves, 32, "named by two nodes");
+        // A leaf index out of range.
+        let mut big = nodes.clone();
+        big[2] = LEAF_BIT | 100;
+        refused(&big, &leaves, 32, "names leaf 100");
+        // Offsets that are not the prefix sums, or that overrun the coefficients.
+        let mut bad = leaves.clone();
+        bad[3] = pack_leaf(13, 1);
+        refused(&nodes, &bad, 32, "expected 12");
+        refused(&nodes, &leaves, 31, "`coeffs` has 31");
+        // A degree above p_max (4).
+        let mut deg = leaves.clone();
+        deg[7] = pack_leaf(28, 9);
+        refused(&nodes, &deg, 28 + 220, "above p_max");
+        // Depth beyond l_max (3): a chain of 4 splits, always through child 0.
+        let mut deep = vec![1u32];
+        let mut leaf = 0;
+        for _level in 0..4 {
+            let first = deep.len() as u32 + 8;
+            for k in 0..8 {
+                if k == 0 {
+                    deep.push(first);
+                } else {
+                    deep.push(LEAF_BIT | leaf);
+                    leaf += 1;
+                }
+            }
+        }
+        deep.extend((0..8).map(|_| {
+            leaf += 1;
+            LEAF_BIT | (leaf - 1)
+        }));
+        let many: Vec<u64> = (0..u64::from(leaf)).map(|i| pack_leaf(4 * i, 1)).collect();
+        refused(&deep, &many, 4 * leaf as usize, "beyond l_max");
+        // Unreached nodes.
+        let mut extra = nodes.clone();
+        extra.push(LEAF_BIT | 3);
+        refused(&extra, &leaves, 32, "not reached");
+    }
+}

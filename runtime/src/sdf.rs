@@ -1,0 +1,312 @@
+//! Constant-time queries of hp-adaptive signed distance fields (thesis chapter 5).
+//!
+//! A query maps the point into the field frame, finds its base cell in O(1), descends the
+//! octree (at most `l_max` steps) to a leaf, and evaluates the leaf's Legendre expansion in
+//! `O(nc(p))` with the recurrences of [`crate::legendre`] shared between value and gradient.
+//!
+//! Points outside the domain get the distance to the domain box plus the field value at the
+//! nearest point of the box: continuous everywhere, exact in the far field of a convex domain
+//! up to the error at the boundary, and never NaN. Its gradient is the exact gradient of that
+//! extension: the field's gradient along axes where the point is inside the box's slab, and
+//! the direction away from the box along the others.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use seam_formats::hp_sdf::{Coeffs, FrameMap, HpSdfView, LEAF_BIT, unpack_leaf};
+use seam_formats::{Aabb, Container, Result};
+use yoke::{Yoke, Yokeable};
+
+use crate::legendre::{self, MAX_DEGREE};
+
+/// An hp-SDF borrowed from a container the caller keeps alive.
+///
+/// All query methods live here; [`HpSdf`] owns its container and hands out this view.
+#[derive(Debug, Clone, Copy, Yokeable)]
+pub struct HpSdfRef<'a> {
+    nodes: &'a [u32],
+    leaves: &'a [u64],
+    coeffs: Coeffs<'a>,
+    domain: Aabb,
+    grid: [u32; 3],
+    inv_base: [f64; 3],
+    query_map: FrameMap,
+    mesh_map: FrameMap,
+    max_degree: u32,
+}
+
+/// The leaf that holds a point: its coefficient slice, degree, the point in reference
+/// coordinates, and the scale from reference to field-frame derivatives.
+struct Located {
+    offset: usize,
+    degree: usize,
+    t: [f64; 3],
+    scale: [f64; 3],
+}
+
+impl<'a> HpSdfRef<'a> {
+    /// Validates `container` as an hp-SDF (see [`HpSdfView`]) and prepares it for queries.
+    pub fn new(container: &'a Container) -> Result<Self> {
+        Ok(HpSdfRef::from_view(&HpSdfView::new(container)?))
+    }
+
+    /// Prepares a validated view for queries.
+    pub fn from_view(view: &HpSdfView<'a>) -> Self {
+        let domain = view.domain();
+        let grid = view.grid();
+        let e = domain.extent();
+        HpSdfRef {
+            nodes: view.nodes(),
+            leaves: view.leaves(),
+            coeffs: view.coeffs(),
+            domain,
+            grid,
+            inv_base: [0, 1, 2].map(|a| f64::from(grid[a]) / e[a]),
+            query_map: view.query_map(),
+            mesh_map: view.mesh_map(),
+            max_degree: view.p_max(),
+        }
+    }
+
+    /// The domain in the query frame.
+    pub fn domain(&self) -> Aabb {
+        let inv = self.query_map.inverse();
+        Aabb::new(inv.apply(self.domain.min), inv.apply(self.domain.max))
+    }
+
+    /// Number of leaf cells.
+    pub fn leaf_count(&self) -> usize {
+        self.leaves.len()
+    }
+
+    /// Number of coefficients.
+    pub fn coefficient_count(&self) -> usize {
+        self.coeffs.len()
+    }
+
+    /// The signed distance at `p` (query frame, the asset's own units).
+    #[inline]
+    pub fn distance(&self, p: &Point3<f64>) -> f64 {
+        self.eval_mapped(&self.query_map, [p.x, p.y, p.z])
+    }
+
+    /// The signed distance and its gradient at `p` (query frame).
+    #[inline]
+    pub fn distance_and_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+        self.eval_mapped_gradient(&self.query_map, [p.x, p.y, p.z])
+    }
+
+    /// The signed distance at `p` given in the source mesh's own units (useful when the asset
+    /// was baked with `--normalize`).
+    pub fn distance_mesh_units(&self, p: &Point3<f64>) -> f64 {
+        self.eval_mapped(&self.mesh_map, [p.x, p.y, p.z])
+    }
+
+    /// [`HpSdfRef::distance`] for many points, in parallel; `out.len()` must equal
+    /// `points.len()` (extra entries on either side are left alone).
+    pub fn distances(&self, points: &[Point3<f64>], out: &mut [f64]) {
+        points
+            .par_iter()
+            .zip(out.par_iter_mut())
+            .with_min_len(1024)
+            .for_each(|(p, o)| *o = self.distance(p));
+    }
+
+    /// [`HpSdfRef::distance_and_gradient`] for many points, in parallel.
+    pub fn distances_and_gradients(&self, points: &[Point3<f64>], out: &mut [(f64, Vector3<f64>)]) {
+        points
+            .par_iter()
+            .zip(out.par_iter_mut())
+            .with_min_len(1024)
+            .for_each(|(p, o)| *o = self.distance_and_gradient(p));
+    }
+
+    #[inline]
+    fn eval_mapped(&self, map: &FrameMap, p: [f64; 3]) -> f64 {
+        self.field_distance(map.apply(p)) / map.scale
+    }
+
+    #[inline]
+    fn eval_mapped_gradient(&self, map: &FrameMap, p: [f64; 3]) -> (f64, Vector3<f64>) {
+        let (d, g) = self.field_distance_and_gradient(map.apply(p));
+        // The frame map is a uniform scale: distances scale by 1/s, gradients are unchanged.
+        (d / map.scale, Vector3::from(g))
+    }
+
+    /// Clamps a field-frame point into the domain; returns the clamped point and the offset
+    /// from it. Non-finite input clamps to the domain's centre so that no NaN propagates.
+    #[inline]
+    fn clamp(&self, x: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+        let mut q = [0.0; 3];
+        let mut off = [0.0; 3];
+        for a in 0..3 {
+            let (lo, hi) = (self.domain.min[a], self.domain.max[a]);
+            let v = if x[a].is_nan() { 0.5 * (lo + hi) } else { x[a] };
+            q[a] = v.clamp(lo, hi);
+            off[a] = if x[a].is_nan() {
+                0.0
+            } else {
+                (v - q[a]).clamp(-f64::MAX, f64::MAX)
+            };
+        }
+        (q, off)
+    }
+
+    /// Finds the leaf containing the field-frame point `q` (inside the domain).
+    #[inline]
+    fn locate(&self, q: [f64; 3]) -> Located {
+        let mut cell = [0usize; 3];
+        let mut u = [0.0; 3];
+        for a in 0..3 {
+            let x = (q[a] - self.domain.min[a]) * self.inv_base[a];
+            let last = self.grid[a] as usize - 1;
+            let c = (x as usize).min(last);
+            cell[a] = c;
+            u[a] = (x - c as f64).clamp(0.0, 1.0);
+        }
+        let root = cell[0] + self.grid[0] as usize * (cell[1] + self.grid[1] as usize * cell[2]);
+        let mut node = self.nodes.get(root).copied().unwrap_or(LEAF_BIT);
+        let mut scale = 2.0;
+        while node & LEAF_BIT == 0 {
+            // Branch-free octant selection: the octant of a random point is unpredictable.
+            let mut child = node as usize;
+            for (a, ua) in u.iter_mut().enumerate() {
+                let upper = usize::from(*ua >= 0.5);
+                child += upper << a;
+                *ua = 2.0 * *ua - upper as f64;
+            }
+            scale *= 2.0;
+            // Validation guarantees the child exists; a missing one ends the descent.
+            node = self.nodes.get(child).copied().unwrap_or(LEAF_BIT);
+        }
+        let leaf = (node & !LEAF_BIT) as usize;
+        let (offset, degree) = unpack_leaf(self.leaves.get(leaf).copied().unwrap_or(0));
+        Located {
+            offset: offset as usize,
+            degree: (degree.min(self.max_degree) as usize).min(MAX_DEGREE),
+            t: u.map(|v| 2.0 * v - 1.0),
+            scale: [0, 1, 2].map(|a| scale * self.inv_base[a]),
+        }
+    }
+
+    /// The field value at a point inside the domain (field frame).
+    #[inline]
+    fn inside_value(&self, q: [f64; 3]) -> f64 {
+        let l = self.locate(q);
+        match self.coeffs {
+            Coeffs::F64(c) => legendre::eval_leaf(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t),
+            Coeffs::F32(c) => legendre::eval_leaf(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t),
+        }
+    }
+
+    #[inline]
+    fn inside_value_and_gradient(&self, q: [f64; 3]) -> (f64, [f64; 3]) {
+        let l = self.locate(q);
+        let (f, g) = match self.coeffs {
+            Coeffs::F64(c) => {
+                legendre::eval_leaf_with_gradient(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t)
+            }
+            Coeffs::F32(c) => {
+                legendre::eval_leaf_with_gradient(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t)
+            }
+        };
+        // d/dx = (dt/dx) d/dt with dt/dx = 2 / (leaf size) = `scale`.
+        (f, [g[0] * l.scale[0], g[1] * l.scale[1], g[2] * l.scale[2]])
+    }
+
+    /// The signed distance at a field-frame point, with the continuous extension outside.
+    #[inline]
+    pub fn field_distance(&self, x: [f64; 3]) -> f64 {
+        let (q, off) = self.clamp(x);
+        let outside = (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]).sqrt();
+        self.inside_value(q) + outside
+    }
+
+    /// The signed distance and gradient at a field-frame point.
+    #[inline]
+    pub fn field_distance_and_gradient(&self, x: [f64; 3]) -> (f64, [f64; 3]) {
+        let (q, off) = self.clamp(x);
+        let outside = (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]).sqrt();
+        let (f, mut g) = self.inside_value_and_gradient(q);
+        if outside > 0.0 {
+            for a in 0..3 {
+                if off[a] != 0.0 {
+                    g[a] = off[a] / outside;
+                }
+            }
+        }
+        (f + outside, g)
+    }
+}
+
+/// An hp-SDF that owns its (memory-mapped) container.
+///
+/// ```no_run
+/// use nalgebra::Point3;
+/// use seam_runtime::sdf::HpSdf;
+///
+/// let sdf = HpSdf::open("bunny.seam")?;
+/// let d = sdf.distance(&Point3::new(0.1, 0.2, 0.3));
+/// let (d, n) = sdf.distance_and_gradient(&Point3::new(0.1, 0.2, 0.3));
+/// # Ok::<(), seam_formats::Error>(())
+/// ```
+pub struct HpSdf {
+    field: Yoke<HpSdfRef<'static>, Arc<Container>>,
+}
+
+impl std::fmt::Debug for HpSdf {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("HpSdf")
+            .field("leaves", &self.get().leaf_count())
+            .field("coefficients", &self.get().coefficient_count())
+            .finish()
+    }
+}
+
+impl HpSdf {
+    /// Maps the asset at `path` (zero copy for raw sections) and validates it.
+    pub fn open(path: impl AsRef<Path>) -> Result<HpSdf> {
+        HpSdf::from_container(Arc::new(Container::open(path)?))
+    }
+
+    /// Uses an already opened container.
+    pub fn from_container(container: Arc<Container>) -> Result<HpSdf> {
+        let field = Yoke::try_attach_to_cart(container, |c: &Container| HpSdfRef::new(c))?;
+        Ok(HpSdf { field })
+    }
+
+    /// The query view (cheap: a reference).
+    #[inline]
+    pub fn get(&self) -> &HpSdfRef<'_> {
+        self.field.get()
+    }
+
+    /// The container the field lives in.
+    pub fn container(&self) -> &Container {
+        self.field.backing_cart()
+    }
+
+    /// See [`HpSdfRef::distance`].
+    #[inline]
+    pub fn distance(&self, p: &Point3<f64>) -> f64 {
+        self.get().distance(p)
+    }
+
+    /// See [`HpSdfRef::distance_and_gradient`].
+    #[inline]
+    pub fn distance_and_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
+        self.get().distance_and_gradient(p)
+    }
+
+    /// See [`HpSdfRef::distances`].
+    pub fn distances(&self, points: &[Point3<f64>], out: &mut [f64]) {
+        self.get().distances(points, out);
+    }
+
+    /// See [`HpSdfRef::distances_and_gradients`].
+    pub fn distances_and_gradients(&self, points: &[Point3<f64>], out: &mut [(f64, Vector3<f64>)]) {
+        self.get().distances_and_gradients(points, out);
+    }
+}
