@@ -31,9 +31,13 @@ pub struct HpSdfRef<'a> {
     coeffs: Coeffs<'a>,
     domain: Aabb,
     grid: [u32; 3],
+    /// `grid[a] − 1` as the largest base cell index per axis.
+    last: [usize; 3],
     inv_base: [f64; 3],
     query_map: FrameMap,
     mesh_map: FrameMap,
+    /// `1 / query_map.scale` and `1 / mesh_map.scale`.
+    inv_scales: [f64; 2],
     max_degree: u32,
 }
 
@@ -63,9 +67,11 @@ impl<'a> HpSdfRef<'a> {
             coeffs: view.coeffs(),
             domain,
             grid,
+            last: [0, 1, 2].map(|a| grid[a].saturating_sub(1) as usize),
             inv_base: [0, 1, 2].map(|a| f64::from(grid[a]) / e[a]),
             query_map: view.query_map(),
             mesh_map: view.mesh_map(),
+            inv_scales: [1.0 / view.query_map().scale, 1.0 / view.mesh_map().scale],
             max_degree: view.p_max(),
         }
     }
@@ -89,19 +95,21 @@ impl<'a> HpSdfRef<'a> {
     /// The signed distance at `p` (query frame, the asset's own units).
     #[inline]
     pub fn distance(&self, p: &Point3<f64>) -> f64 {
-        self.eval_mapped(&self.query_map, [p.x, p.y, p.z])
+        self.field_distance(apply(&self.query_map, p)) * self.inv_scales[0]
     }
 
     /// The signed distance and its gradient at `p` (query frame).
     #[inline]
     pub fn distance_and_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
-        self.eval_mapped_gradient(&self.query_map, [p.x, p.y, p.z])
+        let (d, g) = self.field_distance_and_gradient(apply(&self.query_map, p));
+        // The frame map is a uniform scale: distances scale by 1/s, gradients are unchanged.
+        (d * self.inv_scales[0], Vector3::new(g[0], g[1], g[2]))
     }
 
     /// The signed distance at `p` given in the source mesh's own units (useful when the asset
     /// was baked with `--normalize`).
     pub fn distance_mesh_units(&self, p: &Point3<f64>) -> f64 {
-        self.eval_mapped(&self.mesh_map, [p.x, p.y, p.z])
+        self.field_distance(apply(&self.mesh_map, p)) * self.inv_scales[1]
     }
 
     /// [`HpSdfRef::distance`] for many points, in parallel; `out.len()` must equal
@@ -123,71 +131,82 @@ impl<'a> HpSdfRef<'a> {
             .for_each(|(p, o)| *o = self.distance_and_gradient(p));
     }
 
-    #[inline]
-    fn eval_mapped(&self, map: &FrameMap, p: [f64; 3]) -> f64 {
-        self.field_distance(map.apply(p)) / map.scale
-    }
-
-    #[inline]
-    fn eval_mapped_gradient(&self, map: &FrameMap, p: [f64; 3]) -> (f64, Vector3<f64>) {
-        let (d, g) = self.field_distance_and_gradient(map.apply(p));
-        // The frame map is a uniform scale: distances scale by 1/s, gradients are unchanged.
-        (d / map.scale, Vector3::from(g))
-    }
-
-    /// Clamps a field-frame point into the domain; returns the clamped point and the offset
-    /// from it. Non-finite input clamps to the domain's centre so that no NaN propagates.
-    #[inline]
-    fn clamp(&self, x: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+    /// Clamps a field-frame point into the domain; returns the clamped point and the squared
+    /// distance to it, with the per-axis offsets. NaN coordinates clamp to the lower bound with
+    /// no offset, infinite ones to a bound with an offset of ±f64::MAX, so that nothing
+    /// becomes NaN.
+    #[inline(never)]
+    fn clamp(&self, x: [f64; 3]) -> ([f64; 3], [f64; 3], f64) {
         let mut q = [0.0; 3];
         let mut off = [0.0; 3];
+        let mut out2 = 0.0;
         for a in 0..3 {
-            let (lo, hi) = (self.domain.min[a], self.domain.max[a]);
-            let v = if x[a].is_nan() { 0.5 * (lo + hi) } else { x[a] };
-            q[a] = v.clamp(lo, hi);
-            off[a] = if x[a].is_nan() {
+            let c = x[a].max(self.domain.min[a]).min(self.domain.max[a]);
+            let o = x[a] - c;
+            let o = if o.is_nan() {
                 0.0
             } else {
-                (v - q[a]).clamp(-f64::MAX, f64::MAX)
+                o.clamp(-f64::MAX, f64::MAX)
             };
+            q[a] = c;
+            off[a] = o;
+            out2 += o * o;
         }
-        (q, off)
+        (q, off, out2)
+    }
+
+    /// `true` when `x` lies in the closed domain (false for NaN).
+    #[inline(always)]
+    fn contains(&self, x: [f64; 3]) -> bool {
+        let (lo, hi) = (self.domain.min, self.domain.max);
+        x[0] >= lo[0]
+            && x[0] <= hi[0]
+            && x[1] >= lo[1]
+            && x[1] <= hi[1]
+            && x[2] >= lo[2]
+            && x[2] <= hi[2]
     }
 
     /// Finds the leaf containing the field-frame point `q` (inside the domain).
-    #[inline]
+    #[inline(always)]
     fn locate(&self, q: [f64; 3]) -> Located {
-        let mut cell = [0usize; 3];
+        let mut cell = [0u32; 3];
         let mut u = [0.0; 3];
         for a in 0..3 {
             let x = (q[a] - self.domain.min[a]) * self.inv_base[a];
-            let last = self.grid[a] as usize - 1;
-            let c = (x as usize).min(last);
+            // `x` is in [0, grid]: the truncation is the floor, clamped to the last cell.
+            let c = (x as u32).min(self.last[a] as u32);
             cell[a] = c;
-            u[a] = (x - c as f64).clamp(0.0, 1.0);
+            u[a] = x - f64::from(c);
         }
-        let root = cell[0] + self.grid[0] as usize * (cell[1] + self.grid[1] as usize * cell[2]);
+        let root = cell[0] as usize
+            + self.grid[0] as usize * (cell[1] as usize + self.grid[1] as usize * cell[2] as usize);
         let mut node = self.nodes.get(root).copied().unwrap_or(LEAF_BIT);
         let mut scale = 2.0;
         while node & LEAF_BIT == 0 {
             // Branch-free octant selection: the octant of a random point is unpredictable.
-            let mut child = node as usize;
+            let mut child = node;
             for (a, ua) in u.iter_mut().enumerate() {
-                let upper = usize::from(*ua >= 0.5);
+                let t = 2.0 * *ua;
+                let upper = u32::from(t >= 1.0);
                 child += upper << a;
-                *ua = 2.0 * *ua - upper as f64;
+                *ua = t - f64::from(upper);
             }
             scale *= 2.0;
             // Validation guarantees the child exists; a missing one ends the descent.
-            node = self.nodes.get(child).copied().unwrap_or(LEAF_BIT);
+            node = self.nodes.get(child as usize).copied().unwrap_or(LEAF_BIT);
         }
         let leaf = (node & !LEAF_BIT) as usize;
         let (offset, degree) = unpack_leaf(self.leaves.get(leaf).copied().unwrap_or(0));
         Located {
             offset: offset as usize,
             degree: (degree.min(self.max_degree) as usize).min(MAX_DEGREE),
-            t: u.map(|v| 2.0 * v - 1.0),
-            scale: [0, 1, 2].map(|a| scale * self.inv_base[a]),
+            t: [2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0, 2.0 * u[2] - 1.0],
+            scale: [
+                scale * self.inv_base[0],
+                scale * self.inv_base[1],
+                scale * self.inv_base[2],
+            ],
         }
     }
 
@@ -219,16 +238,21 @@ impl<'a> HpSdfRef<'a> {
     /// The signed distance at a field-frame point, with the continuous extension outside.
     #[inline]
     pub fn field_distance(&self, x: [f64; 3]) -> f64 {
-        let (q, off) = self.clamp(x);
-        let outside = (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]).sqrt();
-        self.inside_value(q) + outside
+        if self.contains(x) {
+            return self.inside_value(x);
+        }
+        let (q, _, out2) = self.clamp(x);
+        self.inside_value(q) + out2.sqrt()
     }
 
     /// The signed distance and gradient at a field-frame point.
     #[inline]
     pub fn field_distance_and_gradient(&self, x: [f64; 3]) -> (f64, [f64; 3]) {
-        let (q, off) = self.clamp(x);
-        let outside = (off[0] * off[0] + off[1] * off[1] + off[2] * off[2]).sqrt();
+        if self.contains(x) {
+            return self.inside_value_and_gradient(x);
+        }
+        let (q, off, out2) = self.clamp(x);
+        let outside = out2.sqrt();
         let (f, mut g) = self.inside_value_and_gradient(q);
         if outside > 0.0 {
             for a in 0..3 {
@@ -239,6 +263,16 @@ impl<'a> HpSdfRef<'a> {
         }
         (f + outside, g)
     }
+}
+
+/// `s·p + t` without array closures (which do not always inline).
+#[inline(always)]
+fn apply(m: &FrameMap, p: &Point3<f64>) -> [f64; 3] {
+    [
+        m.scale * p.x + m.translation[0],
+        m.scale * p.y + m.translation[1],
+        m.scale * p.z + m.translation[2],
+    ]
 }
 
 /// An hp-SDF that owns its (memory-mapped) container.
