@@ -117,14 +117,25 @@ mod tests {
                     "n={n} degree {deg}: {s} vs {exact}"
                 );
             }
-            // Not exact beyond: x^(2n) has a nonzero error.
-            let s: f64 = r
-                .nodes
-                .iter()
-                .zip(&r.weights)
-                .map(|(x, w)| w * x.powi(2 * n as i32))
-                .sum();
-            assert!((s - 2.0 / (2.0 * n as f64 + 1.0)).abs() > 1e-14, "n={n}");
+            // Not exact beyond: for x^(2n) the rule misses by the classical remainder
+            // E_n = 2^(2n+1) (n!)^4 / ((2n+1) ((2n)!)^2) (exact minus rule, positive).
+            // Checked only where E_n is far above rounding (it decays like 4^-n).
+            if n <= 13 {
+                let s: f64 = r
+                    .nodes
+                    .iter()
+                    .zip(&r.weights)
+                    .map(|(x, w)| w * x.powi(2 * n as i32))
+                    .sum();
+                let fact = |k: usize| (1..=k).map(|i| i as f64).product::<f64>();
+                let e_n = 2f64.powi(2 * n as i32 + 1) * fact(n).powi(4)
+                    / ((2 * n + 1) as f64 * fact(2 * n).powi(2));
+                let miss = 2.0 / (2.0 * n as f64 + 1.0) - s;
+                assert!(
+                    (miss - e_n).abs() <= 1e-6 * e_n + 1e-15,
+                    "n={n}: remainder {miss} vs {e_n}"
+                );
+            }
         }
     }
 
