@@ -83,8 +83,11 @@ impl Nearness {
 /// How many Gauss–Legendre points per axis fit a polynomial of degree `p`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum QuadratureRule {
-    /// `p + 1 + k` points: exact for the polynomial part up to degree `p + 2k + 1` beyond the
-    /// basis, so aliasing of higher-degree content into the coefficients stays small.
+    /// `p + 1 + k` points per axis: exact for integrands of degree `2p + 2k + 1`, so the
+    /// projection of any polynomial of degree ≤ p is exact already for `k = 0`; larger `k`
+    /// reduces the aliasing of higher-degree content into the coefficients. On the bunny,
+    /// `k = 0` gives the same true error as `k = 4` or the thesis' 4p rule at a fraction of the
+    /// cost (docs/results/hp-sdf.md, "Quadrature points per axis"), so it is the default.
     Extra(u32),
     /// `4p` points per axis, the thesis' heuristic.
     Thesis,
@@ -155,7 +158,7 @@ impl Default for HpOptions {
             max_depth: 10,
             alpha: 8.0,
             nearness: Nearness::Polynomial { theta: 4.0 },
-            quadrature: QuadratureRule::Extra(1),
+            quadrature: QuadratureRule::Extra(0),
             batch_size: 64,
             max_coefficients: 200_000_000,
             recompute_every: 1000,

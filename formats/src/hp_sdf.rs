@@ -66,6 +66,10 @@ pub const SPEC: ViewSpec = ViewSpec {
 
 /// Bit 31 of a node marks a leaf.
 pub const LEAF_BIT: u32 = 1 << 31;
+/// Largest magnitude of a coefficient, coordinate or translation, and the bounds of scales and
+/// domain extents: far enough from the f64 limits that no query can overflow into NaN.
+pub const MAGNITUDE_LIMIT: f64 = 1e100;
+
 /// Highest polynomial degree a file may hold.
 pub const MAX_DEGREE: u32 = 32;
 /// Deepest octree level a file may hold (a level-31 cell is 2⁻³¹ of its base cell).
@@ -163,8 +167,8 @@ impl FrameMap {
 /// bounds or loop: every child index is in range and every node is reached exactly once from
 /// the roots (a tree, no cycles, no sharing), every leaf is referenced exactly once, depths
 /// are ≤ `l_max`, degrees ≤ `p_max`, the coefficient offsets are the prefix sums of the leaf
-/// sizes and end exactly at the end of `coeffs`, every coefficient is finite, and the frame
-/// maps have finite, positive scales.
+/// sizes and end exactly at the end of `coeffs`, and every coefficient, coordinate, extent and
+/// frame map lies within [`MAGNITUDE_LIMIT`] bounds, so that no query overflows into NaN.
 #[derive(Debug, Clone, Copy)]
 pub struct HpSdfView<'a> {
     domain: Aabb,
@@ -255,18 +259,26 @@ impl<'a> HpSdfView<'a> {
             }
         };
         check_leaves(leaves, p_max, coeffs.len() as u64).map_err(|p| invalid(LEAVES, p))?;
-        let finite = match coeffs {
-            Coeffs::F64(c) => c.iter().position(|v| !v.is_finite()),
-            Coeffs::F32(c) => c.iter().position(|v| !v.is_finite()),
+        let bad = match coeffs {
+            Coeffs::F64(c) => c
+                .iter()
+                .position(|v| !v.is_finite() || v.abs() > MAGNITUDE_LIMIT),
+            Coeffs::F32(c) => c
+                .iter()
+                .position(|v| !v.is_finite() || f64::from(v.abs()) > MAGNITUDE_LIMIT),
         };
-        if let Some(i) = finite {
-            return Err(invalid(COEFFS, format!("coefficient {i} is not finite")));
+        if let Some(i) = bad {
+            return Err(invalid(
+                COEFFS,
+                format!("coefficient {i} is not a finite number within ±1e100"),
+            ));
         }
         let map = |tag: Tag| -> Result<FrameMap> {
             let m = container.section::<f64>(tag)?;
             match *m {
                 [s, tx, ty, tz]
-                    if s.is_finite() && s > 0.0 && [tx, ty, tz].iter().all(|t| t.is_finite()) =>
+                    if (1.0 / MAGNITUDE_LIMIT..=MAGNITUDE_LIMIT).contains(&s)
+                        && [tx, ty, tz].iter().all(|t| t.abs() <= MAGNITUDE_LIMIT) =>
                 {
                     Ok(FrameMap {
                         scale: s,
@@ -275,7 +287,7 @@ impl<'a> HpSdfView<'a> {
                 }
                 _ => Err(invalid(
                     tag,
-                    format!("{m:?} is not [scale > 0, tx, ty, tz] with finite values"),
+                    format!("{m:?} is not [scale in 1e-100..=1e100, tx, ty, tz within ±1e100]"),
                 )),
             }
         };

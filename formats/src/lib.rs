@@ -44,6 +44,7 @@
 
 pub mod container;
 pub mod dense_grid;
+pub mod density_map;
 pub mod error;
 pub mod geometry;
 pub mod hp_sdf;

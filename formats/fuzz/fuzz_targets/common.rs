@@ -1,5 +1,6 @@
 //! What both targets do with a container that opened.
 
+use nalgebra::Point3;
 use seam_formats::dense_grid::{DenseGrid, Samples};
 use seam_formats::{Container, ReadOptions};
 
@@ -31,6 +32,23 @@ pub fn exercise(c: &Container) {
         };
         assert!(v.is_some(), "the last node of a validated grid must exist");
         sum = sum.wrapping_add(g.spacing()[0].to_bits());
+    }
+    // A field that passed validation must answer every query without panicking or NaN.
+    if let Ok(f) = seam_runtime::sdf::HpSdfRef::new(c) {
+        let d = f.domain();
+        let probes = [
+            d.min,
+            d.max,
+            [0, 1, 2].map(|a| 0.5 * (d.min[a] + d.max[a])),
+            [0, 1, 2].map(|a| d.min[a] + 0.37 * (d.max[a] - d.min[a])),
+            [1e300, -1e300, 0.0],
+            [f64::NAN, 0.0, f64::INFINITY],
+        ];
+        for p in probes {
+            let (v, g) = f.distance_and_gradient(&Point3::from(p));
+            let w = f.distance(&Point3::from(p));
+            assert!(!v.is_nan() && !w.is_nan() && g.iter().all(|x| !x.is_nan()), "NaN at {p:?}");
+        }
     }
     std::hint::black_box(sum);
 }
