@@ -1,0 +1,157 @@
+//! hp-SDF queries against the exact BVH distance and against a dense trilinear grid of the same
+//! memory, on the same points, in the same process.
+//!
+//! `cargo bench -p seam-benches --bench hp_sdf`. Needs `../shared/assets/meshes/bunny.obj`
+//! (skipped with a notice otherwise). The bake of the field at the start takes about 10 s.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Point3;
+use seam_bake::distance::{MeshDistance, SignMode};
+use seam_bake::grid::{self, bake_dense_grid};
+use seam_bake::hp_fit::{self, HpOptions, Nearness, SignedDistance, StopMeasure};
+use seam_bake::mesh::TriangleMesh;
+use seam_bake::sdf_bake::{self, Precision, uniform_points};
+use seam_formats::hp_sdf::FrameMap;
+use seam_formats::{Aabb, Container, Manifest, SectionOptions};
+use seam_runtime::dense_grid::DenseGridField;
+use seam_runtime::sdf::HpSdfRef;
+
+const QUERIES: usize = 4096;
+
+fn queries(c: &mut Criterion) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/assets/meshes/bunny.obj");
+    let Ok(mut mesh) = TriangleMesh::load(&path) else {
+        eprintln!(
+            "notice: {} is absent; skipping the hp-SDF benchmark",
+            path.display()
+        );
+        return;
+    };
+    let Some(b) = mesh.bounds() else { return };
+    let n = sdf_bake::normalization(&b);
+    mesh.transform(n.scale, n.translation);
+    let Some(nb) = mesh.bounds() else { return };
+    let domain = Aabb::new(nb.min.map(|v| v - 0.1), nb.max.map(|v| v + 0.1));
+    let exact = MeshDistance::new(&mesh, SignMode::PseudoNormal);
+    let e = domain.extent();
+    let volume = e[0] * e[1] * e[2];
+    let rms = 5e-4;
+    let options = HpOptions {
+        tolerance: rms * rms * volume,
+        nearness: Nearness::None,
+        stop_on: StopMeasure::Unweighted,
+        ..HpOptions::default()
+    };
+    let Ok(field) = hp_fit::build(&exact, domain, &options, &mut |_| {}) else {
+        return;
+    };
+    let Ok(bytes) = sdf_bake::with_writer(
+        &field,
+        FrameMap::IDENTITY,
+        FrameMap::IDENTITY,
+        Precision::F32,
+        &Manifest::new("hp-sdf"),
+        |w| w.to_bytes(),
+    ) else {
+        return;
+    };
+    let Ok(container) = Container::from_bytes(&bytes) else {
+        return;
+    };
+    let Ok(sdf) = HpSdfRef::new(&container) else {
+        return;
+    };
+    let hp_bytes = field.coeffs.len() * 4 + field.leaves.len() * 8 + field.nodes.len() * 4;
+
+    // The dense f32 grid with at least the same bytes of samples.
+    let longest = e[0].max(e[1]).max(e[2]);
+    let mut cells = 8u32;
+    while {
+        let nn = e.map(|l| ((l / longest * f64::from(cells)).round().max(1.0) + 1.0) as usize);
+        nn[0] * nn[1] * nn[2] * 4 < hp_bytes
+    } {
+        cells += 1;
+    }
+    let Ok(g) = bake_dense_grid(&|p| exact.distance(p), domain, cells, grid::Precision::F32) else {
+        return;
+    };
+    let Ok(gbytes) = g
+        .writer(
+            &g.manifest("bunny", Default::default()),
+            SectionOptions::RAW,
+        )
+        .and_then(|w| w.to_bytes())
+    else {
+        return;
+    };
+    let Ok(gc) = Container::from_bytes(&gbytes) else {
+        return;
+    };
+    let Ok(dense) = DenseGridField::from_container(&gc) else {
+        return;
+    };
+
+    let points: Vec<Point3<f64>> = uniform_points(&domain, QUERIES, 99)
+        .into_iter()
+        .map(Point3::from)
+        .collect();
+    let err = |f: &dyn Fn(&Point3<f64>) -> f64| {
+        (points
+            .iter()
+            .map(|p| (f(p) - exact.distance([p.x, p.y, p.z])).powi(2))
+            .sum::<f64>()
+            / points.len() as f64)
+            .sqrt()
+    };
+    let hp_rms = err(&|p| sdf.distance(p));
+    let grid_rms = err(&|p| dense.value(p).unwrap_or(f64::NAN));
+    println!(
+        "hp-SDF: {} leaves, {hp_bytes} bytes (f32), RMS {hp_rms:.3e}; dense grid {:?} nodes, {} bytes, RMS {grid_rms:.3e}; RMS ratio grid/hp {:.1}",
+        field.leaves.len(),
+        g.nodes,
+        g.nodes.iter().map(|&v| v as usize).product::<usize>() * 4,
+        grid_rms / hp_rms
+    );
+
+    let mut group = c.benchmark_group("bunny_4096_random_queries");
+    group.bench_function("exact_bvh", |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .map(|p| exact.distance([p.x, p.y, p.z]))
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("hp_value", |b| {
+        b.iter(|| points.iter().map(|p| sdf.distance(p)).sum::<f64>())
+    });
+    group.bench_function("hp_value_gradient", |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .map(|p| sdf.distance_and_gradient(p).1.x)
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("dense_value", |b| {
+        b.iter(|| points.iter().filter_map(|p| dense.value(p)).sum::<f64>())
+    });
+    group.bench_function("dense_value_gradient", |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .filter_map(|p| dense.value_and_gradient(p))
+                .map(|(v, g)| v + g.x)
+                .sum::<f64>()
+        })
+    });
+    group.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30);
+    targets = queries
+}
+criterion_main!(benches);
