@@ -30,6 +30,7 @@
 )]
 
 pub mod continuity;
+pub mod density_bake;
 pub mod distance;
 pub mod grid;
 pub mod hp_fit;

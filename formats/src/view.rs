@@ -85,6 +85,7 @@ pub fn validate(container: &Container) -> Result<()> {
     match container.kind() {
         AssetKind::DenseGrid => crate::dense_grid::DenseGrid::new(container).map(|_| ()),
         AssetKind::HpSdf => crate::hp_sdf::HpSdfView::new(container).map(|_| ()),
-        AssetKind::DensityMap | AssetKind::TetMesh | AssetKind::Other(_) => Ok(()),
+        AssetKind::DensityMap => crate::density_map::DensityMapView::new(container).map(|_| ()),
+        AssetKind::TetMesh | AssetKind::Other(_) => Ok(()),
     }
 }

@@ -10,6 +10,10 @@
 //! - [`sdf`]: constant-time queries of hp-adaptive signed distance fields (chapter 5).
 //! - [`dense_grid`]: trilinear lookup in a dense grid, the naive baseline for the
 //!   hp-adaptive SDF.
+//! - [`kernel`]: the cubic spline SPH kernel.
+//! - [`serendipity`]: the 32-node cubic serendipity element (Eq. 7.7–7.8).
+//! - [`boundary`]: density-map boundaries: ρB, Φ, their gradients and the boundary volume
+//!   in constant time (chapter 7).
 //!
 //! ```
 //! use nalgebra::Point3;
@@ -33,8 +37,11 @@
     warn(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod boundary;
 pub mod dense_grid;
+pub mod kernel;
 pub mod legendre;
 pub mod sdf;
+pub mod serendipity;
 
 pub use seam_formats;

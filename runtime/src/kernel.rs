@@ -1,0 +1,118 @@
+//! The cubic spline SPH kernel (Monaghan 1992) in three dimensions.
+//!
+//! With support radius `r` and `q = |x| / r`:
+//!
+//! ```text
+//! W(q) = σ (6q³ − 6q² + 1)      for 0 ≤ q ≤ ½
+//!        σ 2 (1 − q)³           for ½ < q ≤ 1
+//!        0                      otherwise,      σ = 8 / (π r³)
+//! ```
+//!
+//! normalized so that `∫ W dx = 1`, as in SPlisHSPlasH's `CubicKernel`. The gradient is
+//! `∇W(x) = g(|x|) x` with the scalar `g` of [`CubicSpline::gradient_factor`] (thesis Sect. 6.7).
+
+/// The cubic spline kernel for one support radius.
+///
+/// ```
+/// use seam_runtime::kernel::CubicSpline;
+/// let w = CubicSpline::new(0.1);
+/// assert!((w.value(0.0) - 8.0 / (std::f64::consts::PI * 1e-3)).abs() < 1e-9);
+/// assert_eq!(w.value(0.1), 0.0);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CubicSpline {
+    radius: f64,
+    inv_radius: f64,
+    sigma: f64,
+}
+
+impl CubicSpline {
+    /// The kernel with support radius `radius` (> 0).
+    pub fn new(radius: f64) -> CubicSpline {
+        CubicSpline {
+            radius,
+            inv_radius: 1.0 / radius,
+            sigma: 8.0 / (std::f64::consts::PI * radius * radius * radius),
+        }
+    }
+
+    /// The support radius.
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// `W` at distance `d ≥ 0`.
+    #[inline]
+    pub fn value(&self, d: f64) -> f64 {
+        let q = d * self.inv_radius;
+        if q <= 0.5 {
+            self.sigma * (6.0 * q * q * (q - 1.0) + 1.0)
+        } else if q <= 1.0 {
+            let u = 1.0 - q;
+            self.sigma * 2.0 * u * u * u
+        } else {
+            0.0
+        }
+    }
+
+    /// `g(d)` such that `∇W(x) = g(|x|) x` (zero at the centre and outside the support).
+    #[inline]
+    pub fn gradient_factor(&self, d: f64) -> f64 {
+        let q = d * self.inv_radius;
+        if d <= 1e-12 * self.radius || q > 1.0 {
+            return 0.0;
+        }
+        // dW/dd divided by d.
+        let dw = if q <= 0.5 {
+            self.sigma * self.inv_radius * (18.0 * q * q - 12.0 * q)
+        } else {
+            let u = 1.0 - q;
+            -self.sigma * self.inv_radius * 6.0 * u * u
+        };
+        dw / d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normalized_and_continuous() {
+        let w = CubicSpline::new(0.3);
+        // ∫ W dV = ∫_0^r 4π s² W(s) ds, by composite Simpson.
+        let n = 20_000;
+        let h = 0.3 / n as f64;
+        let mut s = 0.0;
+        for i in 0..=n {
+            let d = i as f64 * h;
+            let c = if i == 0 || i == n {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            s += c * 4.0 * std::f64::consts::PI * d * d * w.value(d);
+        }
+        assert!((s * h / 3.0 - 1.0).abs() < 1e-9);
+        // Continuous at the knot and at the support boundary.
+        assert!((w.value(0.15 - 1e-12) - w.value(0.15 + 1e-12)).abs() < 1e-6);
+        assert!(w.value(0.3 - 1e-9) < 1e-12);
+    }
+
+    #[test]
+    fn gradient_matches_finite_differences() {
+        let w = CubicSpline::new(0.2);
+        for &d in &[0.01, 0.05, 0.099, 0.101, 0.15, 0.19] {
+            let h = 1e-7;
+            let fd = (w.value(d + h) - w.value(d - h)) / (2.0 * h);
+            assert!(
+                (w.gradient_factor(d) * d - fd).abs() < 1e-4 * (1.0 + fd.abs()),
+                "d={d}"
+            );
+        }
+        assert_eq!(w.gradient_factor(0.0), 0.0);
+        assert_eq!(w.gradient_factor(0.3), 0.0);
+    }
+}

@@ -1,0 +1,339 @@
+//! Density maps (thesis chapter 7) against analytic references: the half-space, whose boundary
+//! density is a 1-D integral of the distance alone, and the sphere, where it depends only on
+//! |x| and reduces to a 1-D integral of a closed-form inner integral.
+
+use nalgebra::{Point3, UnitQuaternion, Vector3};
+use seam_bake::density_bake::{self, CellSpec, DensityBake, DensityOptions, NodePrecision};
+use seam_bake::sdf_bake::uniform_points;
+use seam_formats::{Aabb, Container, Manifest};
+use seam_runtime::boundary::DensityMapRef;
+use seam_runtime::kernel::CubicSpline;
+
+/// ∫_a^c ρ0 (1 − t/r) dt for the part of [a, b] below r.
+fn gamma_integral(a: f64, b: f64, r: f64, rho0: f64) -> f64 {
+    if a >= r {
+        return 0.0;
+    }
+    let c = b.min(r);
+    rho0 * ((c - a) - (c * c - a * a) / (2.0 * r))
+}
+
+/// ∫_a^b γ(t − R) t dt, closed form (γ of Eq. 7.6).
+fn gamma_t_integral(a: f64, b: f64, radius: f64, r: f64, rho0: f64) -> f64 {
+    // γ(t − R) = ρ0 (1 − (t − R)/r) for t ≤ R + r.
+    let c = b.min(radius + r);
+    if a >= c {
+        return 0.0;
+    }
+    let k = 1.0 + radius / r;
+    let f = |t: f64| rho0 * (k * t * t / 2.0 - t * t * t / (3.0 * r));
+    f(c) - f(a)
+}
+
+/// 1-D composite Gauss–Legendre of `f` on `[a, b]` with the breakpoints in `knots`.
+fn integrate_1d(f: impl Fn(f64) -> f64, a: f64, b: f64, knots: &[f64]) -> f64 {
+    let rule = seam_bake::quadrature::GaussLegendre::new(20);
+    let mut pts: Vec<f64> = std::iter::once(a)
+        .chain(knots.iter().copied().filter(|&k| k > a && k < b))
+        .chain(std::iter::once(b))
+        .collect();
+    pts.sort_by(f64::total_cmp);
+    let mut total = 0.0;
+    for w in pts.windows(2) {
+        let panels = 64;
+        for p in 0..panels {
+            let lo = w[0] + (w[1] - w[0]) * p as f64 / panels as f64;
+            let hi = w[0] + (w[1] - w[0]) * (p + 1) as f64 / panels as f64;
+            let (m, h) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+            total += rule
+                .nodes
+                .iter()
+                .zip(&rule.weights)
+                .map(|(x, wt)| wt * h * f(m + h * x))
+                .sum::<f64>();
+        }
+    }
+    total
+}
+
+/// Boundary density of the half-space z < 0 at height d.
+fn half_space_density(d: f64, r: f64, rho0: f64) -> f64 {
+    let w = CubicSpline::new(r);
+    integrate_1d(
+        |s| {
+            if s <= 0.0 {
+                return 0.0;
+            }
+            2.0 * std::f64::consts::PI * s * w.value(s) * gamma_integral(d - s, d + s, r, rho0)
+        },
+        0.0,
+        r,
+        &[0.5 * r, (r - d).abs()],
+    )
+}
+
+/// Boundary density of the solid ball of radius `radius` at distance `d` from its centre.
+fn sphere_density(d: f64, radius: f64, r: f64, rho0: f64) -> f64 {
+    let w = CubicSpline::new(r);
+    integrate_1d(
+        |s| {
+            if s <= 0.0 {
+                return 0.0;
+            }
+            // ∫_{S²} γ dω = 2π ∫ γ du with t = |x + s ω|, du = t dt / (d s).
+            let inner = gamma_t_integral((d - s).abs(), d + s, radius, r, rho0) / (d * s);
+            2.0 * std::f64::consts::PI * s * s * w.value(s) * inner
+        },
+        0.0,
+        r,
+        &[0.5 * r, (radius + r - d).abs(), (d - radius - r).abs()],
+    )
+}
+
+fn open(bake: &DensityBake) -> Container {
+    let bytes = bake
+        .with_writer(&Manifest::new("density-map"), |w| w.to_bytes())
+        .unwrap();
+    Container::from_bytes(&bytes).unwrap()
+}
+
+#[test]
+fn the_reference_integrals_agree_with_each_other() {
+    // Far from a large sphere's surface curvature vanishes: the sphere tends to the half-space.
+    let (r, rho0) = (0.1, 1000.0);
+    for d in [-0.05, 0.0, 0.05, 0.15] {
+        let s = sphere_density(100.0 + d, 100.0, r, rho0);
+        let h = half_space_density(d, r, rho0);
+        assert!(
+            (s - h).abs() < 1e-3 * rho0,
+            "d={d}: sphere {s}, half-space {h}"
+        );
+    }
+    // On the surface of a half-space the density is ρ0 · (1 − ∫ W z/r over the lower half)…
+    // … and it vanishes at 2r.
+    assert!(half_space_density(0.2, r, rho0).abs() < 1e-12);
+    assert!(half_space_density(-0.1, r, rho0) > half_space_density(0.0, r, rho0));
+}
+
+#[test]
+fn half_space_density_matches_the_1d_integral() {
+    let (r, rho0) = (0.1, 1000.0);
+    let plane = |p: [f64; 3]| p[2];
+    let bounds = Aabb::new([-0.3, -0.3, -0.01], [0.3, 0.3, 0.01]);
+    let o = DensityOptions {
+        radius: r,
+        rest_density: rho0,
+        cells: CellSpec::Size(0.05),
+        tolerance: 1e-2,
+        precision: NodePrecision::F64,
+        ..DensityOptions::default()
+    };
+    let bake = density_bake::bake(&plane, bounds, &o, &mut |_, _| {}).unwrap();
+    let c = open(&bake);
+    let map = DensityMapRef::new(&c).unwrap();
+    let inner = Aabb::new([-0.2, -0.2, -0.09], [0.2, 0.2, 0.19]);
+    let mut worst: f64 = 0.0;
+    for p in uniform_points(&inner, 400, 3) {
+        let s = map.sample(&Point3::from(p));
+        assert!(s.in_band, "{p:?}");
+        let reference = half_space_density(p[2], r, rho0);
+        worst = worst.max((s.rho - reference).abs() / rho0);
+        assert!(
+            (s.phi - p[2]).abs() < 1e-9,
+            "Φ is linear and exactly interpolated"
+        );
+        // The density only varies with height; its gradient points up (out of the solid: −).
+        assert!(s.grad_rho.x.abs() < 0.05 * rho0 && s.grad_rho.y.abs() < 0.05 * rho0);
+    }
+    assert!(worst < 2e-3, "largest relative error {worst}");
+}
+
+#[test]
+fn sphere_density_matches_the_axisymmetric_reference() {
+    let (radius, r, rho0) = (0.3, 0.1, 1000.0);
+    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
+    let b = Aabb::new([-radius; 3], [radius; 3]);
+    let o = DensityOptions {
+        radius: r,
+        rest_density: rho0,
+        cells: CellSpec::Size(0.05),
+        tolerance: 1e-2,
+        ..DensityOptions::default()
+    };
+    let bake = density_bake::bake(&sphere, b, &o, &mut |_, _| {}).unwrap();
+    // The kept shell −r − ρ < Φ < 2r + ρ (ρ the half diagonal) is a fraction of the grid.
+    let rho = 0.5 * 0.05 * 3f64.sqrt();
+    let shell = 4.0 / 3.0
+        * std::f64::consts::PI
+        * ((radius + 2.0 * r + rho).powi(3) - (radius - r - rho).powi(3));
+    let kept_volume = bake.stats.kept_cells as f64 * 0.05f64.powi(3);
+    assert!(
+        kept_volume <= shell * 1.05 && kept_volume >= 0.5 * shell,
+        "kept {kept_volume}, shell {shell}: {:?}",
+        bake.stats
+    );
+    let c = open(&bake);
+    let map = DensityMapRef::new(&c).unwrap();
+    let mut errs = Vec::new();
+    for p in uniform_points(&Aabb::new([-0.42; 3], [0.42; 3]), 8_000, 8) {
+        let d = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        if d - radius < -0.09 || d - radius > 0.19 {
+            continue;
+        }
+        let s = map.sample(&Point3::from(p));
+        assert!(s.in_band, "Φ = {} must be in a kept cell", d - radius);
+        let reference = sphere_density(d, radius, r, rho0);
+        errs.push((s.rho - reference).abs() / rho0);
+    }
+    assert!(errs.len() > 500);
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    let max = errs.iter().copied().fold(0.0, f64::max);
+    println!(
+        "sphere: {} points, mean relative error {mean:.2e}, max {max:.2e}",
+        errs.len()
+    );
+    assert!(mean < 1e-3 && max < 1e-2, "mean {mean}, max {max}");
+}
+
+#[test]
+fn culling_keeps_every_cell_a_particle_can_reach() {
+    let (radius, r) = (0.5, 0.1);
+    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
+    let o = DensityOptions {
+        radius: r,
+        cells: CellSpec::Size(0.06),
+        tolerance: 1e-2,
+        ..DensityOptions::default()
+    };
+    let bake = density_bake::bake(
+        &sphere,
+        Aabb::new([-radius; 3], [radius; 3]),
+        &o,
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let c = open(&bake);
+    let map = DensityMapRef::new(&c).unwrap();
+    for p in uniform_points(&Aabb::new([-0.9; 3], [0.9; 3]), 50_000, 2) {
+        let phi = sphere(p);
+        let s = map.sample(&Point3::from(p));
+        if phi > -r && phi < 2.0 * r {
+            assert!(s.in_band, "Φ = {phi} at {p:?} is culled");
+        }
+        if !s.in_band {
+            assert_eq!((s.rho, s.phi), (0.0, f64::INFINITY));
+        } else {
+            assert!(s.rho >= 0.0);
+        }
+    }
+}
+
+#[test]
+fn rigid_transforms_rotate_the_query_and_the_gradients() {
+    let (r, rho0) = (0.1, 1000.0);
+    let plane = |p: [f64; 3]| p[2];
+    let o = DensityOptions {
+        radius: r,
+        rest_density: rho0,
+        cells: CellSpec::Size(0.05),
+        tolerance: 1e-2,
+        ..DensityOptions::default()
+    };
+    let bake = density_bake::bake(
+        &plane,
+        Aabb::new([-0.2, -0.2, -0.01], [0.2, 0.2, 0.01]),
+        &o,
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let c = open(&bake);
+    let map = DensityMapRef::new(&c).unwrap();
+    let rot = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.7);
+    let t = Vector3::new(0.3, -0.2, 1.0);
+    let local = Point3::new(0.05, 0.1, 0.03);
+    let world = rot * local + t;
+    let a = map.sample(&local);
+    let b = map.sample_rigid(&world, &rot, &t);
+    assert!((a.rho - b.rho).abs() < 1e-9 && (a.phi - b.phi).abs() < 1e-12);
+    assert!((rot * a.grad_rho - b.grad_rho).norm() < 1e-6);
+    assert!((rot * a.grad_phi - b.grad_phi).norm() < 1e-9);
+}
+
+#[test]
+fn gradients_are_the_derivatives_of_the_interpolant() {
+    let (radius, r) = (0.5, 0.1);
+    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
+    let o = DensityOptions {
+        radius: r,
+        cells: CellSpec::Size(0.06),
+        tolerance: 1e-2,
+        volume: true,
+        precision: NodePrecision::F64,
+        ..DensityOptions::default()
+    };
+    let bake = density_bake::bake(
+        &sphere,
+        Aabb::new([-radius; 3], [radius; 3]),
+        &o,
+        &mut |_, _| {},
+    )
+    .unwrap();
+    let c = open(&bake);
+    let map = DensityMapRef::new(&c).unwrap();
+    assert!(map.has_volume());
+    for p in [
+        [0.52, 0.03, 0.01],
+        [0.1, -0.47, 0.2],
+        [-0.287, 0.293, -0.311],
+    ] {
+        // (Off cell faces: the interpolant is only C0 across them.)
+        let s = map.sample(&Point3::from(p));
+        let h = 1e-6;
+        for a in 0..3 {
+            let (mut lo, mut hi) = (p, p);
+            lo[a] -= h;
+            hi[a] += h;
+            let (sl, sh) = (map.sample(&Point3::from(lo)), map.sample(&Point3::from(hi)));
+            let fd_rho = (sh.rho - sl.rho) / (2.0 * h);
+            let fd_phi = (sh.phi - sl.phi) / (2.0 * h);
+            assert!(
+                (fd_rho - s.grad_rho[a]).abs() < 1e-3 * (1.0 + fd_rho.abs()),
+                "ρ axis {a} at {p:?}: {fd_rho} vs {}",
+                s.grad_rho[a]
+            );
+            assert!((fd_phi - s.grad_phi[a]).abs() < 1e-5, "Φ axis {a} at {p:?}");
+        }
+        // Φ is the distance: its gradient has unit length.
+        assert!(
+            (s.grad_phi.norm() - 1.0).abs() < 2e-2,
+            "|∇Φ| = {}",
+            s.grad_phi.norm()
+        );
+        assert!(s.volume > 0.0);
+    }
+}
+
+#[test]
+fn bakes_are_deterministic_across_thread_counts() {
+    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.5;
+    let o = DensityOptions {
+        radius: 0.1,
+        cells: CellSpec::Size(0.1),
+        tolerance: 1e-2,
+        ..DensityOptions::default()
+    };
+    let bake = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let b =
+                    density_bake::bake(&sphere, Aabb::new([-0.5; 3], [0.5; 3]), &o, &mut |_, _| {})
+                        .unwrap();
+                b.with_writer(&Manifest::new("density-map"), |w| w.to_bytes())
+                    .unwrap()
+            })
+    };
+    assert_eq!(bake(1), bake(2));
+}
