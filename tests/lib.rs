@@ -75,3 +75,92 @@ pub fn rms_options(rms: f64, domain: &seam_formats::Aabb) -> seam_bake::hp_fit::
         ..HpOptions::default()
     }
 }
+
+/// Independent references for density maps (thesis Eq. 7.5 with γ of Eq. 7.6 and the cubic
+/// spline kernel): the half-space, whose boundary density is a 1-D integral of the height, and
+/// the solid ball, where it reduces to a 1-D integral of a closed-form inner integral. They
+/// share no code with the bake's spherical Gauss–Kronrod integration.
+pub mod density_reference {
+    use seam_runtime::kernel::CubicSpline;
+
+    /// ∫_a^c ρ0 (1 − t/r) dt for the part of [a, b] below r.
+    pub fn gamma_integral(a: f64, b: f64, r: f64, rho0: f64) -> f64 {
+        if a >= r {
+            return 0.0;
+        }
+        let c = b.min(r);
+        rho0 * ((c - a) - (c * c - a * a) / (2.0 * r))
+    }
+
+    /// ∫_a^b γ(t − R) t dt, closed form (γ of Eq. 7.6).
+    pub fn gamma_t_integral(a: f64, b: f64, radius: f64, r: f64, rho0: f64) -> f64 {
+        // γ(t − R) = ρ0 (1 − (t − R)/r) for t ≤ R + r.
+        let c = b.min(radius + r);
+        if a >= c {
+            return 0.0;
+        }
+        let k = 1.0 + radius / r;
+        let f = |t: f64| rho0 * (k * t * t / 2.0 - t * t * t / (3.0 * r));
+        f(c) - f(a)
+    }
+
+    /// 1-D composite Gauss–Legendre of `f` on `[a, b]` with the breakpoints in `knots`.
+    pub fn integrate_1d(f: impl Fn(f64) -> f64, a: f64, b: f64, knots: &[f64]) -> f64 {
+        let rule = seam_bake::quadrature::GaussLegendre::new(20);
+        let mut pts: Vec<f64> = std::iter::once(a)
+            .chain(knots.iter().copied().filter(|&k| k > a && k < b))
+            .chain(std::iter::once(b))
+            .collect();
+        pts.sort_by(f64::total_cmp);
+        let mut total = 0.0;
+        for w in pts.windows(2) {
+            let panels = 64;
+            for p in 0..panels {
+                let lo = w[0] + (w[1] - w[0]) * p as f64 / panels as f64;
+                let hi = w[0] + (w[1] - w[0]) * (p + 1) as f64 / panels as f64;
+                let (m, h) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+                total += rule
+                    .nodes
+                    .iter()
+                    .zip(&rule.weights)
+                    .map(|(x, wt)| wt * h * f(m + h * x))
+                    .sum::<f64>();
+            }
+        }
+        total
+    }
+
+    /// Boundary density of the half-space z < 0 at height d.
+    pub fn half_space_density(d: f64, r: f64, rho0: f64) -> f64 {
+        let w = CubicSpline::new(r);
+        integrate_1d(
+            |s| {
+                if s <= 0.0 {
+                    return 0.0;
+                }
+                2.0 * std::f64::consts::PI * s * w.value(s) * gamma_integral(d - s, d + s, r, rho0)
+            },
+            0.0,
+            r,
+            &[0.5 * r, (r - d).abs()],
+        )
+    }
+
+    /// Boundary density of the solid ball of radius `radius` at distance `d` from its centre.
+    pub fn sphere_density(d: f64, radius: f64, r: f64, rho0: f64) -> f64 {
+        let w = CubicSpline::new(r);
+        integrate_1d(
+            |s| {
+                if s <= 0.0 {
+                    return 0.0;
+                }
+                // ∫_{S²} γ dω = 2π ∫ γ du with t = |x + s ω|, du = t dt / (d s).
+                let inner = gamma_t_integral((d - s).abs(), d + s, radius, r, rho0) / (d * s);
+                2.0 * std::f64::consts::PI * s * s * w.value(s) * inner
+            },
+            0.0,
+            r,
+            &[0.5 * r, (radius + r - d).abs(), (d - radius - r).abs()],
+        )
+    }
+}

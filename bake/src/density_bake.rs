@@ -70,6 +70,20 @@ pub struct DensityOptions {
     pub tolerance: f64,
     /// Storage precision.
     pub precision: NodePrecision,
+    /// The cubature rule of every box of the adaptive integration.
+    pub rule: CubatureRule,
+}
+
+/// The tensor Gauss–Kronrod pair applied per box of the (s, cos θ, φ) parameter space of the
+/// kernel ball; the difference between the Kronrod and the embedded Gauss result is the error
+/// estimate that drives the adaptive subdivision.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum CubatureRule {
+    /// G2/K5: 125 points per box, 250 per node at least.
+    GaussKronrod5,
+    /// G3/K7: 343 points per box, 686 per node at least.
+    #[default]
+    GaussKronrod7,
 }
 
 impl Default for DensityOptions {
@@ -81,8 +95,9 @@ impl Default for DensityOptions {
             invert: false,
             thickness: 0.0,
             volume: false,
-            tolerance: 1e-2,
+            tolerance: 0.1,
             precision: NodePrecision::F32,
+            rule: CubatureRule::default(),
         }
     }
 }
@@ -309,9 +324,7 @@ struct KronrodPair {
     gauss: &'static [f64],
 }
 
-/// G2/K5: 125 evaluations per box (cheaper, but its estimate |K5 − G2| is far more
-/// pessimistic, so it ends up refining more; kept for comparison).
-#[allow(dead_code)]
+/// G2/K5: 125 evaluations per box.
 const GK5: KronrodPair = KronrodPair {
     nodes: &[
         -0.925_820_099_772_551_5,
@@ -369,6 +382,7 @@ struct Box3 {
 /// spent. `radial` carries `s²` and the kernel. Returns the integral, its error estimate and the
 /// evaluations used. Directions are computed once per (u, φ) pair of a box, not per point.
 fn adaptive(
+    pair: KronrodPair,
     x: [f64; 3],
     radial: &dyn Fn(f64) -> f64,
     g: &mut dyn FnMut([f64; 3]) -> f64,
@@ -376,7 +390,6 @@ fn adaptive(
     tol: f64,
     max_evals: usize,
 ) -> (f64, f64, usize) {
-    let pair = GK7;
     let m = pair.nodes.len();
     let per_box = m * m * m;
     let mut evals = 0;
@@ -459,6 +472,8 @@ fn solid_indicator(phi: f64, r: f64) -> f64 {
 }
 
 /// `ρB` (and the volume) at `x` with the fast Φ `phi`. `tol` is absolute (density units).
+// Plain numbers and flags: a struct would only rename them.
+#[allow(clippy::too_many_arguments)]
 fn integrate_node(
     phi: &dyn Fn([f64; 3]) -> f64,
     x: [f64; 3],
@@ -467,7 +482,13 @@ fn integrate_node(
     rest_density: f64,
     tol: f64,
     volume: bool,
+    max_evals: usize,
+    rule: CubatureRule,
 ) -> ([f64; 2], f64, usize) {
+    let pair = match rule {
+        CubatureRule::GaussKronrod5 => GK5,
+        CubatureRule::GaussKronrod7 => GK7,
+    };
     let r = kernel.radius();
     if phi_x >= 2.0 * r {
         return ([0.0, 0.0], 0.0, 0);
@@ -479,13 +500,13 @@ fn integrate_node(
             0.0
         }
     };
-    let start = [
-        ([0.0, -1.0, 0.0], [0.5 * r, 1.0, std::f64::consts::TAU]),
-        ([0.5 * r, -1.0, 0.0], [r, 1.0, std::f64::consts::TAU]),
-    ];
+    // One box: the cubic spline is C² (its pieces meet at r/2 with equal second
+    // derivatives), so the radial direction needs no break; the subdivision goes where the
+    // surface cuts the ball.
+    let start = [([0.0, -1.0, 0.0], [r, 1.0, std::f64::consts::TAU])];
     let radial = |s: f64| s * s * kernel.value(s);
     let mut rho_g = |y: [f64; 3]| gamma(phi(y));
-    let (rho, err, mut evals) = adaptive(x, &radial, &mut rho_g, &start, tol, MAX_EVALS);
+    let (rho, err, mut evals) = adaptive(pair, x, &radial, &mut rho_g, &start, tol, max_evals);
     let mut vol = 0.0;
     if volume {
         let sq = |s: f64| s * s;
@@ -493,17 +514,56 @@ fn integrate_node(
         // Relative to the ball's volume, at the same relative tolerance as ρB.
         let ball = 4.0 / 3.0 * std::f64::consts::PI * r * r * r;
         let (v, _, e) = adaptive(
+            pair,
             x,
             &sq,
             &mut vol_g,
             &[([0.0, -1.0, 0.0], [r, 1.0, std::f64::consts::TAU])],
             tol / rest_density * ball,
-            MAX_EVALS,
+            max_evals,
         );
         vol = v;
         evals += e;
     }
     ([rho, vol], err, evals)
+}
+
+/// Nodes integrated between two progress reports.
+const PROGRESS_CHUNK: usize = 4096;
+
+/// The boundary density ρB(x) of Eq. 7.5 by direct adaptive integration of `phi` (the
+/// model's signed distance, the same function a bake takes), without a map: the reference a
+/// density map approximates, and the slow path it replaces. `tolerance` is relative to
+/// `rest_density`; at most `max_evals` integrand evaluations are spent. Returns ρB, the
+/// error estimate (density units) and the evaluations used.
+///
+/// ```
+/// use seam_bake::density_bake::boundary_density;
+/// // On the surface of a half-space z < 0.
+/// let (rho, err, _) = boundary_density(&|p| p[2], [0.0; 3], 0.1, 1000.0, 1e-4, 1 << 20);
+/// assert!(rho > 0.0 && err < 0.1);
+/// ```
+pub fn boundary_density(
+    phi: &dyn Fn([f64; 3]) -> f64,
+    x: [f64; 3],
+    radius: f64,
+    rest_density: f64,
+    tolerance: f64,
+    max_evals: usize,
+) -> (f64, f64, usize) {
+    let kernel = CubicSpline::new(radius);
+    let ([rho, _], err, evals) = integrate_node(
+        phi,
+        x,
+        phi(x),
+        &kernel,
+        rest_density,
+        tolerance * rest_density,
+        false,
+        max_evals,
+        CubatureRule::GaussKronrod7,
+    );
+    (rho, err, evals)
 }
 
 /// A finite, strictly positive number.
@@ -700,19 +760,34 @@ pub fn bake(
         .flat_map(|(s, k)| (0..OWNED).map(move |n| (s, k, n)))
         .filter(|&(s, k, n)| kept_bricks.needed[s * BRICK_OWNERS + k] >> n & 1 == 1)
         .collect();
-    let results: Vec<([f64; 3], f64, usize)> = work
-        .par_iter()
-        .map(|&(s, k, n)| {
+    // In chunks, so that the progress callback runs while the nodes are integrated (the order
+    // of the results, and so the bytes, do not depend on the chunking or the threads).
+    let mut results: Vec<([f64; 3], f64, usize)> = Vec::with_capacity(work.len());
+    for chunk in work.chunks(PROGRESS_CHUNK) {
+        results.par_extend(chunk.par_iter().map(|&(s, k, n)| {
             let b = slot_bricks[s];
             let l = [k % BRICK, (k / BRICK) % BRICK, k / (BRICK * BRICK)];
             let owner = [0, 1, 2].map(|a| b[a] * BRICK + l[a]);
             let x = lattice.node(owner, n);
             let phi_x = fast_phi(x);
-            let ([rho, vol], err, evals) =
-                integrate_node(&fast_phi, x, phi_x, &kernel, o.rest_density, tol, o.volume);
+            let ([rho, vol], err, evals) = integrate_node(
+                &fast_phi,
+                x,
+                phi_x,
+                &kernel,
+                o.rest_density,
+                tol,
+                o.volume,
+                MAX_EVALS,
+                o.rule,
+            );
             ([phi_x, rho, vol], err, evals)
-        })
-        .collect();
+        }));
+        progress(
+            "boundary density at the nodes",
+            0.4 + 0.6 * results.len() as f64 / work.len().max(1) as f64,
+        );
+    }
     let mut nodes = vec![0.0; kept_bricks.slots() * per_slot];
     let mut err_sum = 0.0;
     for (&(s, k, n), (v, err, evals)) in work.iter().zip(&results) {

@@ -391,3 +391,127 @@ fn bad_meshes_exit_2_without_output_unless_winding_is_asked_for() {
     assert_eq!(out.status.code(), Some(2));
     assert!(!dir.path().join("x.seam").exists());
 }
+
+/// A closed, outward-oriented cube of side 1 centred at the origin.
+const CUBE_OBJ: &str = "v -0.5 -0.5 -0.5\nv 0.5 -0.5 -0.5\nv 0.5 0.5 -0.5\nv -0.5 0.5 -0.5\n\
+v -0.5 -0.5 0.5\nv 0.5 -0.5 0.5\nv 0.5 0.5 0.5\nv -0.5 0.5 0.5\n\
+f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 4 8 7\nf 4 7 3\nf 1 5 8\nf 1 8 4\n\
+f 2 3 7\nf 2 7 6\n";
+
+fn query(file: &Path, input: &str, gradient: bool) -> Vec<Vec<f64>> {
+    use std::io::Write;
+    let mut args = vec!["query", file.to_str().unwrap()];
+    if gradient {
+        args.push("--gradient");
+    }
+    let mut child = Command::new(env!("CARGO_BIN_EXE_seam"))
+        .args(&args)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .as_mut()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    text(&out.stdout)
+        .lines()
+        .map(|l| l.split(' ').map(|v| v.parse().unwrap()).collect())
+        .collect()
+}
+
+#[test]
+fn density_maps_bake_from_meshes_and_hp_sdfs_and_answer_queries() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = dir.path().join("cube.obj");
+    std::fs::write(&mesh, CUBE_OBJ).unwrap();
+    let map = dir.path().join("cube-rho.seam");
+    let args = |input: &Path, out: &Path| {
+        let v = [
+            "bake",
+            "density-map",
+            input.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--support-radius",
+            "0.2",
+        ];
+        v.map(str::to_owned)
+    };
+    let out = seam(&args(&mesh, &map).each_ref().map(String::as_str));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("cells kept"),
+        "{}",
+        text(&out.stdout)
+    );
+    assert!(seam(&["verify", map.to_str().unwrap()]).status.success());
+    let info = seam(&["info", map.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(v["kind"], "density-map");
+    assert_eq!(v["manifest"]["parameters"]["support_radius"], 0.2);
+    assert_eq!(v["manifest"]["parameters"]["phi_source"], "mesh");
+    assert!(v["manifest"]["stats"]["kept_cells"].as_u64().unwrap() > 0);
+
+    // Above the middle of the top face: Φ = 0.05 with ∇Φ = +z, a positive density that falls
+    // with height; on the inside the density is larger; far away the map answers "outside".
+    let lines = query(&map, "0 0 0.55\n0 0 0.65\n0 0 0.45\n5 0 0\n", true);
+    assert_eq!(lines.len(), 4);
+    assert!((lines[0][0] - 0.05).abs() < 1e-3, "{lines:?}");
+    assert!((lines[0][3] - 1.0).abs() < 1e-2, "{lines:?}");
+    assert!(lines[0][4] > 0.0 && lines[0][4] > lines[1][4], "{lines:?}");
+    assert!(
+        lines[0][7] < 0.0,
+        "ρB falls away from the surface: {lines:?}"
+    );
+    assert!(lines[2][4] > lines[0][4], "{lines:?}");
+    assert!(lines[3][0].is_infinite() && lines[3][4] == 0.0, "{lines:?}");
+
+    // From an hp-SDF of the same cube: about the same answers.
+    let sdf = dir.path().join("cube-sdf.seam");
+    let out = seam(&[
+        "bake",
+        "sdf",
+        mesh.to_str().unwrap(),
+        "-o",
+        sdf.to_str().unwrap(),
+        "--tolerance",
+        "2e-3",
+        "--verify",
+        "1000",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let map2 = dir.path().join("cube-rho2.seam");
+    let out = seam(&args(&sdf, &map2).each_ref().map(String::as_str));
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let again = query(&map2, "0 0 0.55\n0 0 0.65\n0 0 0.45\n5 0 0\n", false);
+    for (a, b) in lines.iter().zip(&again) {
+        assert!(
+            (a[0] - b[0]).abs() < 5e-3 || (a[0].is_infinite() && b[0].is_infinite()),
+            "{a:?} vs {b:?}"
+        );
+        assert!((a[4] - b[1]).abs() < 0.01 * 1000.0, "{a:?} vs {b:?}");
+    }
+
+    // Bad input: no output, exit 2.
+    let bad = dir.path().join("bad.seam");
+    let mut a = args(&mesh, &bad);
+    a[6] = "0".into();
+    let out = seam(&a.each_ref().map(String::as_str));
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(!bad.exists());
+    let open = dir.path().join("open.obj");
+    std::fs::write(&open, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let out = seam(&args(&open, &bad).each_ref().map(String::as_str));
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("boundary"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert!(!bad.exists());
+}

@@ -150,36 +150,82 @@ impl<'a> DensityMapRef<'a> {
         (mask >> bit & 1 == 1).then_some((cell, t))
     }
 
-    /// Gathers the 32 node values of field `f` of the cell into `out`, element node order.
+    /// The 32 node values (element node order) of the first `F` fields of `cell`, read owner
+    /// by owner straight from the node section (one owner's 7 nodes are contiguous).
     #[inline(always)]
-    fn gather<T: Copy + Into<f64>>(&self, v: &[T], cell: [usize; 3], out: &mut [[f64; NODES]; 3]) {
-        let nf = self.fields;
+    fn gather<T: Copy + Into<f64>, const F: usize>(
+        &self,
+        v: &[T],
+        cell: [usize; 3],
+    ) -> [[f64; NODES]; F] {
+        // The stride as a constant, so that every index into an owner's block is checked at
+        // compile time.
+        if self.fields >= 3 {
+            self.gather_strided::<T, F, 3>(v, cell)
+        } else {
+            self.gather_strided::<T, F, 2>(v, cell)
+        }
+    }
+
+    /// [`Self::gather`] for `NF` values per node.
+    #[inline(always)]
+    fn gather_strided<T: Copy + Into<f64>, const F: usize, const NF: usize>(
+        &self,
+        v: &[T],
+        cell: [usize; 3],
+    ) -> [[f64; NODES]; F] {
+        let mut out = [[0.0; NODES]; F];
         for d in 0..8 {
             let (dx, dy, dz) = (d & 1, d >> 1 & 1, d >> 2 & 1);
+            // Validation guarantees the 8 owners of every kept cell; the checks stay cheap.
             let Some(base) = self.owner_base([cell[0] + dx, cell[1] + dy, cell[2] + dz]) else {
                 continue;
             };
-            let get =
-                |slot: usize, f: usize| v.get(base + slot * nf + f).map_or(0.0, |&x| x.into());
-            for f in 0..nf.min(3) {
-                out[f][d] = get(0, f);
-                if dx == 0 {
-                    let e = dy + 2 * dz;
-                    out[f][8 + 2 * e] = get(1, f);
-                    out[f][8 + 2 * e + 1] = get(2, f);
+            let Some(owner) = v.get(base..base + OWNED * NF) else {
+                continue;
+            };
+            let mut put = |node: usize, k: usize| {
+                for (f, field) in out.iter_mut().enumerate().take(F.min(NF)) {
+                    field[node] = owner[k * NF + f].into();
                 }
-                if dy == 0 {
-                    let e = dx + 2 * dz;
-                    out[f][16 + 2 * e] = get(3, f);
-                    out[f][16 + 2 * e + 1] = get(4, f);
-                }
-                if dz == 0 {
-                    let e = dx + 2 * dy;
-                    out[f][24 + 2 * e] = get(5, f);
-                    out[f][24 + 2 * e + 1] = get(6, f);
-                }
+            };
+            put(d, 0);
+            if dx == 0 {
+                let e = 8 + 2 * (dy + 2 * dz);
+                put(e, 1);
+                put(e + 1, 2);
+            }
+            if dy == 0 {
+                let e = 16 + 2 * (dx + 2 * dz);
+                put(e, 3);
+                put(e + 1, 4);
+            }
+            if dz == 0 {
+                let e = 24 + 2 * (dx + 2 * dy);
+                put(e, 5);
+                put(e + 1, 6);
             }
         }
+        out
+    }
+
+    /// The first `F` fields, and with `G` their gradients (isoparametric), at `t` in `cell`.
+    #[inline(always)]
+    fn fields_at<const F: usize, const G: bool>(
+        &self,
+        cell: [usize; 3],
+        t: [f64; 3],
+    ) -> ([f64; F], [[f64; 3]; F]) {
+        let nodes = match self.view.nodes() {
+            NodeValues::F32(v) => self.gather::<f32, F>(v, cell),
+            NodeValues::F64(v) => self.gather::<f64, F>(v, cell),
+        };
+        let mut val = [0.0; F];
+        let mut grad = [[0.0; 3]; F];
+        for f in 0..F {
+            (val[f], grad[f]) = serendipity::interpolate::<G>(t, &nodes[f]);
+        }
+        (val, grad)
     }
 
     /// All fields and gradients at `p` (the map's frame, source mesh units).
@@ -188,23 +234,12 @@ impl<'a> DensityMapRef<'a> {
         let Some((cell, t)) = self.locate([p.x, p.y, p.z]) else {
             return BoundarySample::OUTSIDE;
         };
-        let mut values = [[0.0; NODES]; 3];
-        match self.view.nodes() {
-            NodeValues::F32(v) => self.gather(v, cell, &mut values),
-            NodeValues::F64(v) => self.gather(v, cell, &mut values),
-        }
-        let (n, g) = serendipity::shape_functions_with_gradients(t);
-        let mut val = [0.0; 3];
-        let mut grad = [[0.0; 3]; 3];
-        for f in 0..self.fields.min(3) {
-            for i in 0..NODES {
-                let v = values[f][i];
-                val[f] += n[i] * v;
-                grad[f][0] += g[i][0] * v;
-                grad[f][1] += g[i][1] * v;
-                grad[f][2] += g[i][2] * v;
-            }
-        }
+        let (val, grad) = if self.fields >= 3 {
+            self.fields_at::<3, true>(cell, t)
+        } else {
+            let (v, g) = self.fields_at::<2, true>(cell, t);
+            ([v[0], v[1], 0.0], [g[0], g[1], [0.0; 3]])
+        };
         // dξ/dx = 2/h per axis.
         let s = [
             2.0 * self.inv_h[0],
@@ -235,35 +270,24 @@ impl<'a> DensityMapRef<'a> {
         }
     }
 
+    /// The first `F` fields (Φ, then ρB) at `p` without gradients; `None` outside the kept
+    /// cells.
+    #[inline(always)]
+    fn values<const F: usize>(&self, p: &Point3<f64>) -> Option<[f64; F]> {
+        let (cell, t) = self.locate([p.x, p.y, p.z])?;
+        Some(self.fields_at::<F, false>(cell, t).0)
+    }
+
     /// Only Φ at `p` (no gradients), `None` outside the kept cells.
     #[inline]
     pub fn phi(&self, p: &Point3<f64>) -> Option<f64> {
-        let (cell, t) = self.locate([p.x, p.y, p.z])?;
-        let mut values = [[0.0; NODES]; 3];
-        match self.view.nodes() {
-            NodeValues::F32(v) => self.gather(v, cell, &mut values),
-            NodeValues::F64(v) => self.gather(v, cell, &mut values),
-        }
-        let n = serendipity::shape_functions(t);
-        Some((0..NODES).map(|i| n[i] * values[0][i]).sum())
+        self.values::<1>(p).map(|v| v[0])
     }
 
     /// Only ρB at `p` (cheaper: no gradients).
     #[inline]
     pub fn density(&self, p: &Point3<f64>) -> f64 {
-        let Some((cell, t)) = self.locate([p.x, p.y, p.z]) else {
-            return 0.0;
-        };
-        let mut values = [[0.0; NODES]; 3];
-        match self.view.nodes() {
-            NodeValues::F32(v) => self.gather(v, cell, &mut values),
-            NodeValues::F64(v) => self.gather(v, cell, &mut values),
-        }
-        let n = serendipity::shape_functions(t);
-        (0..NODES)
-            .map(|i| n[i] * values[1][i])
-            .sum::<f64>()
-            .max(0.0)
+        self.values::<2>(p).map_or(0.0, |v| v[1].max(0.0))
     }
 
     /// The fields at `p` for a rigid body whose map frame is rotated by `rotation` and

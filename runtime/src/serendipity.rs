@@ -127,6 +127,86 @@ pub fn shape_functions_with_gradients(x: [f64; 3]) -> ([f64; NODES], [[f64; 3]; 
     (n, g)
 }
 
+/// The interpolant `Σᵢ Nᵢ(x) vᵢ` of node values `v` (element node order) at `x`, and with
+/// `GRAD` its gradient (isoparametric), without forming the 32 shape functions.
+///
+/// The shape functions factor per axis (Eq. 7.7–7.8), so the sum splits into a trilinear
+/// blend `A` of the corner values times `(9|x|² − 19)/64`, and per axis a bilinear blend
+/// `B₀, B₁` of that axis' edge values (one per edge node position) times
+/// `9/64 (1 − x²)(1 ∓ 3x)`. That costs about a third of the flops of the shape-function form,
+/// and the gradient comes from the same factors.
+///
+/// ```
+/// use seam_runtime::serendipity::{NODES, interpolate, node, shape_functions};
+/// let v: [f64; NODES] = std::array::from_fn(|i| (i as f64 * 0.37).sin());
+/// let x = [0.2, -0.5, 0.7];
+/// let n = shape_functions(x);
+/// let direct: f64 = (0..NODES).map(|i| n[i] * v[i]).sum();
+/// let (fast, _) = interpolate::<false>(x, &v);
+/// assert!((fast - direct).abs() < 1e-13);
+/// // Values are interpolated at the nodes.
+/// assert!((interpolate::<false>(node(17), &v).0 - v[17]).abs() < 1e-13);
+/// ```
+#[inline(always)]
+pub fn interpolate<const GRAD: bool>(x: [f64; 3], v: &[f64; NODES]) -> (f64, [f64; 3]) {
+    let l = x.map(|t| [1.0 - t, 1.0 + t]);
+    const DL: [f64; 2] = [-1.0, 1.0];
+    // Corners: trilinear blend A and its derivatives.
+    let mut a = 0.0;
+    let mut da = [0.0; 3];
+    for (d, &vd) in v.iter().enumerate().take(8) {
+        let (bx, by, bz) = (d & 1, d >> 1 & 1, d >> 2 & 1);
+        a += vd * l[0][bx] * l[1][by] * l[2][bz];
+        if GRAD {
+            da[0] += vd * DL[bx] * l[1][by] * l[2][bz];
+            da[1] += vd * l[0][bx] * DL[by] * l[2][bz];
+            da[2] += vd * l[0][bx] * l[1][by] * DL[bz];
+        }
+    }
+    let r2 = 9.0 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]) - 19.0;
+    let mut value = a * r2 / 64.0;
+    let mut grad = [0.0; 3];
+    if GRAD {
+        for k in 0..3 {
+            grad[k] = (da[k] * r2 + a * 18.0 * x[k]) / 64.0;
+        }
+    }
+    // Edges along each axis: the other two axes in increasing order name the edge.
+    for axis in 0..3 {
+        let (p, q) = match axis {
+            0 => (1, 2),
+            1 => (0, 2),
+            _ => (0, 1),
+        };
+        let mut b = [0.0; 2];
+        let mut db = [[0.0; 2]; 2];
+        for e in 0..4 {
+            let (bp, bq) = (e & 1, e >> 1 & 1);
+            let w = l[p][bp] * l[q][bq];
+            for (s, bs) in b.iter_mut().enumerate() {
+                let ve = v[8 + 8 * axis + 2 * e + s];
+                *bs += ve * w;
+                if GRAD {
+                    db[s][0] += ve * DL[bp] * l[q][bq];
+                    db[s][1] += ve * l[p][bp] * DL[bq];
+                }
+            }
+        }
+        let t = x[axis];
+        let quad = 1.0 - t * t;
+        let (c0, c1) = (1.0 - 3.0 * t, 1.0 + 3.0 * t);
+        let k = 9.0 / 64.0;
+        let blend = c0 * b[0] + c1 * b[1];
+        value += k * quad * blend;
+        if GRAD {
+            grad[axis] += k * (-2.0 * t * blend + quad * 3.0 * (b[1] - b[0]));
+            grad[p] += k * quad * (c0 * db[0][0] + c1 * db[1][0]);
+            grad[q] += k * quad * (c0 * db[0][1] + c1 * db[1][1]);
+        }
+    }
+    (value, grad)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -192,6 +272,32 @@ mod tests {
                     g[i][a]
                 );
             }
+        }
+    }
+
+    #[test]
+    fn factored_interpolation_matches_the_shape_functions() {
+        let v: [f64; NODES] = std::array::from_fn(|i| ((i * 7 + 3) as f64 * 0.61).cos());
+        for x in [
+            [0.1, 0.2, 0.3],
+            [-0.9, 0.45, -0.05],
+            [1.0, -1.0, 0.33],
+            [0.0; 3],
+        ] {
+            let (n, g) = shape_functions_with_gradients(x);
+            let value: f64 = (0..NODES).map(|i| n[i] * v[i]).sum();
+            let grad: [f64; 3] = [0, 1, 2].map(|a| (0..NODES).map(|i| g[i][a] * v[i]).sum());
+            let (fv, fg) = interpolate::<true>(x, &v);
+            assert!((fv - value).abs() < 1e-13, "{fv} vs {value}");
+            for a in 0..3 {
+                assert!(
+                    (fg[a] - grad[a]).abs() < 1e-12,
+                    "axis {a}: {} vs {}",
+                    fg[a],
+                    grad[a]
+                );
+            }
+            assert_eq!(interpolate::<false>(x, &v).0, fv);
         }
     }
 }

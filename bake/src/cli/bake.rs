@@ -15,6 +15,8 @@ use super::{CliResult, Failure, write_error};
 pub(crate) enum Command {
     /// Bake a triangle mesh into an hp-adaptive signed distance field (thesis chapter 5).
     Sdf(super::bake_sdf::SdfArgs),
+    /// Bake a boundary (mesh or hp-SDF) into a density map for SPH fluids (thesis chapter 7).
+    DensityMap(super::bake_density::DensityArgs),
     /// Bake a dense grid of signed distance samples (the naive baseline of the hp-SDF).
     Grid(GridArgs),
 }
@@ -72,6 +74,7 @@ pub(crate) struct GridArgs {
 pub(crate) fn run(cmd: Command) -> CliResult {
     match cmd {
         Command::Sdf(args) => super::bake_sdf::run(&args),
+        Command::DensityMap(args) => super::bake_density::run(&args),
         Command::Grid(args) => {
             bake_grid(&args)?;
             Ok(())

@@ -1,6 +1,7 @@
 //! Command-line parsing and dispatch of `seam`.
 
 mod bake;
+mod bake_density;
 mod bake_sdf;
 mod demo;
 mod info;
