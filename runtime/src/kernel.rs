@@ -73,6 +73,84 @@ impl CubicSpline {
     }
 }
 
+/// The cubic spline through lookup tables (thesis Sect. 6.7): `W` and the scalar `g` of
+/// `∇W(x) = g(|x|) x`, sampled regularly in the distance and linearly interpolated, so a kernel
+/// gradient costs one table lookup and one multiplication with `x`.
+///
+/// ```
+/// use seam_runtime::kernel::{CubicSpline, KernelTable};
+/// let w = CubicSpline::new(0.1);
+/// let t = KernelTable::new(w, 1000);
+/// let d = 0.0371;
+/// assert!((t.value(d) - w.value(d)).abs() < 1e-5 * w.value(0.0));
+/// assert!((t.gradient_factor(d) - w.gradient_factor(d)).abs() < 1e-4 * w.gradient_factor(d).abs());
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct KernelTable {
+    kernel: CubicSpline,
+    inv_step: f64,
+    w: Vec<f64>,
+    g: Vec<f64>,
+}
+
+impl KernelTable {
+    /// Tables of `samples` intervals (at least 2) over `[0, r]`.
+    pub fn new(kernel: CubicSpline, samples: usize) -> KernelTable {
+        let n = samples.max(2);
+        let step = kernel.radius() / n as f64;
+        // One sample past the support (zero) so that `d = r` interpolates without a branch.
+        let w = (0..=n + 1).map(|i| kernel.value(i as f64 * step)).collect();
+        // g is finite at 0 (its limit −12σ/r² from the inner piece); sample it there.
+        let g = (0..=n + 1)
+            .map(|i| {
+                if i == 0 {
+                    kernel.gradient_factor(1e-9 * kernel.radius())
+                } else {
+                    kernel.gradient_factor(i as f64 * step)
+                }
+            })
+            .collect();
+        KernelTable {
+            kernel,
+            inv_step: 1.0 / step,
+            w,
+            g,
+        }
+    }
+
+    /// The tabulated kernel.
+    pub fn kernel(&self) -> &CubicSpline {
+        &self.kernel
+    }
+
+    #[inline(always)]
+    fn lookup(&self, table: &[f64], d: f64) -> f64 {
+        let u = d * self.inv_step;
+        // Beyond the support (or NaN): zero.
+        if !(u >= 0.0 && u < (table.len() - 2) as f64 + 1.0) {
+            return 0.0;
+        }
+        let i = u as usize;
+        let t = u - i as f64;
+        match (table.get(i), table.get(i + 1)) {
+            (Some(a), Some(b)) => a + t * (b - a),
+            _ => 0.0,
+        }
+    }
+
+    /// `W` at distance `d`.
+    #[inline]
+    pub fn value(&self, d: f64) -> f64 {
+        self.lookup(&self.w, d)
+    }
+
+    /// `g(d)` with `∇W(x) = g(|x|) x`.
+    #[inline]
+    pub fn gradient_factor(&self, d: f64) -> f64 {
+        self.lookup(&self.g, d)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,5 +192,27 @@ mod tests {
         }
         assert_eq!(w.gradient_factor(0.0), 0.0);
         assert_eq!(w.gradient_factor(0.3), 0.0);
+    }
+
+    #[test]
+    fn tables_match_the_direct_kernel() {
+        let w = CubicSpline::new(0.1);
+        let t = KernelTable::new(w, 1000);
+        let (mut ew, mut eg) = (0.0f64, 0.0f64);
+        for k in 0..=100_000 {
+            let d = 0.1 * k as f64 / 100_000.0;
+            ew = ew.max((t.value(d) - w.value(d)).abs());
+            if d > 1e-3 {
+                eg = eg.max((t.gradient_factor(d) - w.gradient_factor(d)).abs());
+            }
+        }
+        // Linear interpolation of a cubic at step r/1000: error ≤ step²/8 · max|W''|.
+        let step = 1e-4;
+        let w2 = 12.0 * w.value(0.0) / (0.1 * 0.1); // |W''| ≤ 12σ/r²
+        assert!(ew <= step * step / 8.0 * w2 * 1.01, "W: {ew}");
+        assert!(eg < 1e-3 * w.gradient_factor(0.05).abs(), "g: {eg}");
+        assert_eq!(t.value(0.1 + 1e-9), 0.0);
+        assert_eq!(t.value(f64::NAN), 0.0);
+        assert_eq!(t.gradient_factor(5.0), 0.0);
     }
 }

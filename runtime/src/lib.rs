@@ -10,7 +10,9 @@
 //! - [`sdf`]: constant-time queries of hp-adaptive signed distance fields (chapter 5).
 //! - [`dense_grid`]: trilinear lookup in a dense grid, the naive baseline for the
 //!   hp-adaptive SDF.
-//! - [`kernel`]: the cubic spline SPH kernel.
+//! - [`kernel`]: the cubic spline SPH kernel and its lookup tables (Sect. 6.7).
+//! - [`neighborhood`]: fixed-radius neighbour search by compact hashing with z-order sorting,
+//!   for the SPH solvers (chapter 6).
 //! - [`serendipity`]: the 32-node cubic serendipity element (Eq. 7.7–7.8).
 //! - [`boundary`]: density-map boundaries: ρB, Φ, their gradients and the boundary volume
 //!   in constant time (chapter 7).
@@ -41,6 +43,7 @@ pub mod boundary;
 pub mod dense_grid;
 pub mod kernel;
 pub mod legendre;
+pub mod neighborhood;
 pub mod sdf;
 pub mod serendipity;
 
