@@ -14,6 +14,8 @@
 //! - [`neighborhood`]: fixed-radius neighbour search by compact hashing with z-order sorting,
 //!   for the SPH solvers (chapter 6).
 //! - [`serendipity`]: the 32-node cubic serendipity element (Eq. 7.7–7.8).
+//! - [`dfsph`]: the divergence-free SPH solver (Algorithms 6.1–6.3) on density-map
+//!   boundaries.
 //! - [`boundary`]: density-map boundaries: ρB, Φ, their gradients and the boundary volume
 //!   in constant time (chapter 7).
 //!
@@ -41,6 +43,7 @@
 
 pub mod boundary;
 pub mod dense_grid;
+pub mod dfsph;
 pub mod kernel;
 pub mod legendre;
 pub mod neighborhood;
