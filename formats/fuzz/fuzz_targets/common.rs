@@ -50,5 +50,28 @@ pub fn exercise(c: &Container) {
             assert!(!v.is_nan() && !w.is_nan() && g.iter().all(|x| !x.is_nan()), "NaN at {p:?}");
         }
     }
+    // A density map that passed validation must answer every lookup without panicking; inside
+    // the kept cells the values are finite, outside Φ = +∞.
+    if let Ok(m) = seam_runtime::boundary::DensityMapRef::new(c) {
+        let d = m.domain();
+        let probes = [
+            d.min,
+            d.max,
+            [0, 1, 2].map(|a| 0.5 * (d.min[a] + d.max[a])),
+            [0, 1, 2].map(|a| d.min[a] + 0.37 * (d.max[a] - d.min[a])),
+            [0, 1, 2].map(|a| d.min[a] + 0.999 * (d.max[a] - d.min[a])),
+            [f64::NAN, 0.0, f64::INFINITY],
+        ];
+        for p in probes {
+            let s = m.sample(&Point3::from(p));
+            if s.in_band {
+                assert!(s.phi.is_finite() && s.rho.is_finite(), "non-finite at {p:?}");
+            } else {
+                assert!(s.phi == f64::INFINITY && s.rho == 0.0);
+            }
+            let _ = m.phi(&Point3::from(p));
+            let _ = m.density(&Point3::from(p));
+        }
+    }
     std::hint::black_box(sum);
 }
