@@ -13,7 +13,7 @@ use seam_runtime::dfsph::{Boundary, Dfsph, DfsphParams, Particles};
 fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls() {
     let pr = 0.025;
     let r = 4.0 * pr;
-    let half = [0.15, 0.45, 0.15];
+    let half = [0.35, 0.45, 0.35];
     let tank = Shape::Box { half };
     let o = DensityOptions {
         radius: r,
@@ -39,8 +39,8 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
     // (Sect. 7.4), so fluid rests about r/2 away from the walls: start it there.
     let inset = 0.5 * r;
     let fluid = Particles::block(
-        [-0.15 + inset, -0.45 + inset, -0.15 + inset],
-        [0.15 - inset, -0.45 + inset + height, 0.15 - inset],
+        [-0.35 + inset, -0.45 + inset, -0.35 + inset],
+        [0.35 - inset, -0.45 + inset + height, 0.35 - inset],
         pr,
     );
     let n = fluid.len();
@@ -51,7 +51,6 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
     let mut sim = Dfsph::new(params, fluid, vec![Boundary::fixed(map)]);
     let mut peak_energy: f64 = 0.0;
     let mut last = None;
-    let top = -0.45 + inset + height;
     // Pressure p = κρ against ρ0 g depth in the lower half of the column, averaged over the
     // last 0.5 s (single steps are noisy).
     let (mut num, mut den) = (0.0, 0.0);
@@ -70,6 +69,9 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
         );
         peak_energy = peak_energy.max(s.kinetic_energy);
         if sim.time() > 1.5 {
+            // The free surface where the column actually settled: the particle masses
+            // (0.8 ρ0 (2r_p)³) make it lower than the block's initial top.
+            let top = sim.particles.x.iter().map(|x| x.y).fold(f64::MIN, f64::max) + pr;
             for (x, pi) in sim.particles.x.iter().zip(sim.pressures()) {
                 let depth = top - x.y;
                 if depth > 0.5 * height {
@@ -89,8 +91,9 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
     );
     let ratio = num / den;
     println!("pressure / (ρ0 g depth) in the lower half: {ratio}");
-    // Not asserted yet: the ratio comes out near 1.8–1.9 (0.8 for a shorter column), which
-    // says p = κρ is not yet a faithful pressure read-out of the warm-started solver (open
-    // in the fluid issue). It must at least be positive and finite.
+    // Not asserted yet: the ratio comes out near 1.7 for this column (1.8 for a column a third
+    // as wide), so p = κρ of the constant-density solver alone is not yet a faithful pressure
+    // read-out (the divergence solver and the per-step correction of the residual compression
+    // share the work; open in the fluid issue). It must at least be positive and finite.
     assert!(ratio.is_finite() && ratio > 0.0, "pressure ratio {ratio}");
 }
