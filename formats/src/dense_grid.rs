@@ -18,7 +18,7 @@ use crate::geometry::Aabb;
 use crate::kind::AssetKind;
 use crate::manifest::Manifest;
 use crate::section::{ElementType, Tag};
-use crate::view::ViewSpec;
+use crate::view::{self, ViewSpec};
 use crate::writer::{ContainerWriter, SectionOptions};
 
 /// Layout version (major, minor) written by this crate.
@@ -103,20 +103,7 @@ impl<'a> DenseGrid<'a> {
             offset: container.find(tag).map_or(0, |s| s.offset),
             problem,
         };
-        let domain = container.section::<[f64; 3]>(DOMAIN)?;
-        let &[min, max] = domain else {
-            return Err(invalid(
-                DOMAIN,
-                format!("holds {} points, expected 2 (min, max)", domain.len()),
-            ));
-        };
-        let domain = Aabb::new(min, max);
-        if !domain.is_proper() {
-            return Err(invalid(
-                DOMAIN,
-                format!("{min:?}..{max:?} is not a finite box with min < max"),
-            ));
-        }
+        let domain = view::read_box(container, AssetKind::DenseGrid, DOMAIN, f64::MAX)?;
         let nodes = container.section::<u32>(NODES)?;
         let &[nx, ny, nz] = nodes else {
             return Err(invalid(

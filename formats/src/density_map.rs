@@ -30,12 +30,12 @@
 //! | `nodes`  | f32 or f64 | slots × 64 × 7 × F | per slot, owner `lx + 4 (ly + 4 lz)`, node slot, field |
 
 use crate::container::Container;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::geometry::Aabb;
 use crate::kind::AssetKind;
 use crate::manifest::Manifest;
 use crate::section::{ElementType, Tag};
-use crate::view::ViewSpec;
+use crate::view::{self, ViewSpec};
 use crate::writer::{ContainerWriter, SectionOptions};
 
 /// Layout version (major, minor) written by this crate.
@@ -124,35 +124,12 @@ impl<'a> DensityMapView<'a> {
     /// Validates `container` as a density map.
     pub fn new(container: &'a Container) -> Result<DensityMapView<'a>> {
         SPEC.check(container)?;
-        let invalid = |tag: Tag, problem: String| Error::InvalidAsset {
-            kind: AssetKind::DensityMap,
-            tag,
-            offset: container.find(tag).map_or(0, |s| s.offset),
-            problem,
+        let invalid = |tag: Tag, problem: String| {
+            view::invalid(container, AssetKind::DensityMap, tag, problem)
         };
-        let domain = container.section::<[f64; 3]>(DOMAIN)?;
-        let &[min, max] = domain else {
-            return Err(invalid(
-                DOMAIN,
-                format!("holds {} points, expected 2", domain.len()),
-            ));
-        };
-        let domain = Aabb::new(min, max);
+        let domain = view::read_box(container, AssetKind::DensityMap, DOMAIN, 1e100)?;
+        let grid = view::read_u32x3(container, AssetKind::DensityMap, GRID)?;
         let sane = |v: f64| v.abs() <= 1e100;
-        if !domain.is_proper() || !min.iter().chain(&max).all(|&v| sane(v)) {
-            return Err(invalid(
-                DOMAIN,
-                format!("{min:?}..{max:?} is not a proper box within ±1e100"),
-            ));
-        }
-        let grid = container.section::<u32>(GRID)?;
-        let &[nx, ny, nz] = grid else {
-            return Err(invalid(
-                GRID,
-                format!("holds {} counts, expected 3", grid.len()),
-            ));
-        };
-        let grid = [nx, ny, nz];
         if grid.iter().any(|&n| n == 0 || n > MAX_CELLS) {
             return Err(invalid(
                 GRID,

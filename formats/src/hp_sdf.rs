@@ -32,7 +32,7 @@ use crate::geometry::Aabb;
 use crate::kind::AssetKind;
 use crate::manifest::Manifest;
 use crate::section::{ElementType, Tag};
-use crate::view::ViewSpec;
+use crate::view::{self, ViewSpec};
 use crate::writer::{ContainerWriter, SectionOptions};
 
 /// Layout version (major, minor) written by this crate.
@@ -192,28 +192,9 @@ impl<'a> HpSdfView<'a> {
             offset: container.find(tag).map_or(0, |s| s.offset),
             problem,
         };
-        let domain = container.section::<[f64; 3]>(DOMAIN)?;
-        let &[min, max] = domain else {
-            return Err(invalid(
-                DOMAIN,
-                format!("holds {} points, expected 2", domain.len()),
-            ));
-        };
-        let domain = Aabb::new(min, max);
-        if !domain.is_proper() {
-            return Err(invalid(
-                DOMAIN,
-                format!("{min:?}..{max:?} is not a proper box"),
-            ));
-        }
-        let grid = container.section::<u32>(GRID)?;
-        let &[nx, ny, nz] = grid else {
-            return Err(invalid(
-                GRID,
-                format!("holds {} counts, expected 3", grid.len()),
-            ));
-        };
-        let grid = [nx, ny, nz];
+        let domain = view::read_box(container, AssetKind::HpSdf, DOMAIN, f64::MAX)?;
+        let grid = view::read_u32x3(container, AssetKind::HpSdf, GRID)?;
+        let [nx, ny, nz] = grid;
         let n_base = u64::from(nx)
             .checked_mul(u64::from(ny))
             .and_then(|v| v.checked_mul(u64::from(nz)));

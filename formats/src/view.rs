@@ -89,3 +89,56 @@ pub fn validate(container: &Container) -> Result<()> {
         AssetKind::TetMesh | AssetKind::Other(_) => Ok(()),
     }
 }
+
+/// The `InvalidAsset` error of `kind` for section `tag` of `container`, at the section's offset.
+pub(crate) fn invalid(container: &Container, kind: AssetKind, tag: Tag, problem: String) -> Error {
+    Error::InvalidAsset {
+        kind,
+        tag,
+        offset: container.find(tag).map_or(0, |s| s.offset),
+        problem,
+    }
+}
+
+/// Reads section `tag` as a `[min, max]` box (f64x3 × 2) and checks that it is a proper box
+/// (finite, min < max) whose coordinates lie within ±`limit`.
+pub(crate) fn read_box(
+    container: &Container,
+    kind: AssetKind,
+    tag: Tag,
+    limit: f64,
+) -> Result<crate::geometry::Aabb> {
+    let points = container.section::<[f64; 3]>(tag)?;
+    let &[min, max] = points else {
+        return Err(invalid(
+            container,
+            kind,
+            tag,
+            format!("holds {} points, expected 2 (min, max)", points.len()),
+        ));
+    };
+    let b = crate::geometry::Aabb::new(min, max);
+    if !b.is_proper() || !min.iter().chain(&max).all(|v| v.abs() <= limit) {
+        return Err(invalid(
+            container,
+            kind,
+            tag,
+            format!("{min:?}..{max:?} is not a finite box with min < max within ±{limit:e}"),
+        ));
+    }
+    Ok(b)
+}
+
+/// Reads section `tag` as exactly three `u32` (cells or nodes per axis).
+pub(crate) fn read_u32x3(container: &Container, kind: AssetKind, tag: Tag) -> Result<[u32; 3]> {
+    let v = container.section::<u32>(tag)?;
+    let &[x, y, z] = v else {
+        return Err(invalid(
+            container,
+            kind,
+            tag,
+            format!("holds {} counts, expected 3", v.len()),
+        ));
+    };
+    Ok([x, y, z])
+}
