@@ -22,3 +22,22 @@ pub fn write_zero_container(path: &Path, len_bytes: usize) -> seam_formats::Resu
     w.add(Tag::new("blob"), &zeros, SectionOptions::RAW)?;
     w.write_atomic(path)
 }
+
+/// Registers DejaVu Sans as plotters' `sans-serif` font (the plots of the results examples).
+pub fn register_plot_font() -> Result<(), String> {
+    for p in [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    ] {
+        if let Ok(bytes) = std::fs::read(p) {
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            return plotters::style::register_font(
+                "sans-serif",
+                plotters::style::FontStyle::Normal,
+                bytes,
+            )
+            .map_err(|_| "cannot register the font".to_owned());
+        }
+    }
+    Err("no DejaVuSans.ttf found for the plot labels".to_owned())
+}

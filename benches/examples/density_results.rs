@@ -13,7 +13,6 @@ use std::time::Instant;
 
 use nalgebra::Point3;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 use seam_bake::density_bake::{
     self, CellSpec, CubatureRule, DensityBake, DensityOptions, boundary_density,
 };
@@ -37,7 +36,7 @@ fn main() -> Res {
             .map(String::as_str)
             .unwrap_or("../shared/assets/meshes"),
     );
-    register_font()?;
+    seam_benches::register_plot_font()?;
     let all = what == "all";
     if all || what == "linear-cubic" {
         linear_cubic()?;
@@ -49,21 +48,6 @@ fn main() -> Res {
         dragon(&meshes)?;
     }
     Ok(())
-}
-
-fn register_font() -> Res {
-    for p in [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    ] {
-        if let Ok(bytes) = std::fs::read(p) {
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-                .map_err(|_| "cannot register the font")?;
-            return Ok(());
-        }
-    }
-    Err("no DejaVuSans.ttf found for the plot labels".into())
 }
 
 /// xorshift uniform numbers in [0, 1), fixed seed.

@@ -36,7 +36,7 @@ fn main() -> Res {
             .map(String::as_str)
             .unwrap_or("../shared/assets/meshes"),
     );
-    register_font()?;
+    seam_benches::register_plot_font()?;
     let all = what == "all";
     if all || what == "table51" {
         table51()?;
@@ -63,22 +63,6 @@ fn main() -> Res {
         table52(&meshes)?;
     }
     Ok(())
-}
-
-/// plotters needs a font; DejaVu ships with Debian.
-fn register_font() -> Res {
-    for p in [
-        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-        "/usr/share/fonts/TTF/DejaVuSans.ttf",
-    ] {
-        if let Ok(bytes) = std::fs::read(p) {
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
-                .map_err(|_| "cannot register the font")?;
-            return Ok(());
-        }
-    }
-    Err("no DejaVuSans.ttf found for the plots".into())
 }
 
 /// A mesh scaled into the normalized frame, its exact distance and the padded domain.
