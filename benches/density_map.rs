@@ -26,22 +26,14 @@ fn sphere(p: [f64; 3]) -> f64 {
 /// Uniform points of the shell −r < Φ < 2r (fixed seed).
 fn shell_points(n: usize) -> Vec<Point3<f64>> {
     let b = RADIUS + 2.0 * R;
-    let mut s = 0x9e37_79b9_7f4a_7c15u64;
-    let mut next = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let mut out = Vec::with_capacity(n);
-    while out.len() < n {
-        let p = [0, 1, 2].map(|_| -b + 2.0 * b * next());
+    let domain = Aabb::new([-b; 3], [b; 3]);
+    seam_benches::uniform_points_where(&domain, n, 7, |p| {
         let d = sphere(p);
-        if d > -R && d < 2.0 * R {
-            out.push(Point3::from(p));
-        }
-    }
-    out
+        d > -R && d < 2.0 * R
+    })
+    .into_iter()
+    .map(Point3::from)
+    .collect()
 }
 
 /// Interleaved bits of three 10-bit coordinates.

@@ -41,3 +41,21 @@ pub fn register_plot_font() -> Result<(), String> {
     }
     Err("no DejaVuSans.ttf found for the plot labels".to_owned())
 }
+
+/// `n` points drawn uniformly from `domain` (fixed `seed`, via
+/// `seam_bake::sdf_bake::uniform_points`) where `keep` holds.
+pub fn uniform_points_where(
+    domain: &seam_formats::Aabb,
+    n: usize,
+    seed: u64,
+    keep: impl Fn([f64; 3]) -> bool,
+) -> Vec<[f64; 3]> {
+    let mut out = Vec::with_capacity(n);
+    let mut batch = 0u64;
+    while out.len() < n {
+        let fresh = seam_bake::sdf_bake::uniform_points(domain, 4 * n, seed.wrapping_add(batch));
+        out.extend(fresh.into_iter().filter(|&p| keep(p)).take(n - out.len()));
+        batch += 1;
+    }
+    out
+}

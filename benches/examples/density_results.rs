@@ -50,18 +50,6 @@ fn main() -> Res {
     Ok(())
 }
 
-/// xorshift uniform numbers in [0, 1), fixed seed.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Uniform points of `domain` where `band(p)` holds.
 fn band_points(
     domain: &Aabb,
@@ -69,16 +57,7 @@ fn band_points(
     seed: u64,
     band: impl Fn([f64; 3]) -> bool,
 ) -> Vec<[f64; 3]> {
-    let mut rng = Rng(seed | 1);
-    let mut out = Vec::with_capacity(n);
-    let e = domain.extent();
-    while out.len() < n {
-        let p = [0, 1, 2].map(|a| domain.min[a] + e[a] * rng.next());
-        if band(p) {
-            out.push(p);
-        }
-    }
-    out
+    seam_benches::uniform_points_where(domain, n, seed, band)
 }
 
 fn open(bake: &DensityBake) -> Res<Container> {
