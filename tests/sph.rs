@@ -3,17 +3,15 @@
 
 use std::sync::Arc;
 
+use nalgebra::{Point3, Vector3};
 use seam_bake::density_bake::{self, CellSpec, DensityOptions};
 use seam_bake::shapes::Shape;
 use seam_formats::{Aabb, Container, Manifest};
 use seam_runtime::boundary::DensityMap;
 use seam_runtime::dfsph::{Boundary, Dfsph, DfsphParams, Particles};
 
-#[test]
-fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls() {
-    let pr = 0.025;
-    let r = 4.0 * pr;
-    let half = [0.35, 0.45, 0.35];
+/// An inverted density map of the box `[-half, half]` (a closed tank) for support radius `r`.
+fn tank_map(half: [f64; 3], r: f64) -> Arc<DensityMap> {
     let tank = Shape::Box { half };
     let o = DensityOptions {
         radius: r,
@@ -31,9 +29,14 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
     let bytes = bake
         .with_writer(&Manifest::new("density-map"), |w| w.to_bytes())
         .unwrap();
-    let map = Arc::new(
-        DensityMap::from_container(Arc::new(Container::from_bytes(&bytes).unwrap())).unwrap(),
-    );
+    Arc::new(DensityMap::from_container(Arc::new(Container::from_bytes(&bytes).unwrap())).unwrap())
+}
+
+#[test]
+fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls() {
+    let pr = 0.025;
+    let r = 4.0 * pr;
+    let map = tank_map([0.35, 0.45, 0.35], r);
     let height = 0.6;
     // The boundary's density reaches ρ0 at the surface and extends r into the fluid side
     // (Sect. 7.4), so fluid rests about r/2 away from the walls: start it there.
@@ -44,15 +47,19 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
         pr,
     );
     let n = fluid.len();
+    // Enough viscosity that the column comes to rest within the 2 s simulated.
     let params = DfsphParams {
         particle_radius: pr,
+        viscosity: 0.05,
         ..DfsphParams::default()
     };
     let mut sim = Dfsph::new(params, fluid, vec![Boundary::fixed(map)]);
     let mut peak_energy: f64 = 0.0;
     let mut last = None;
-    // Pressure p = κρ against ρ0 g depth in the lower half of the column, averaged over the
-    // last 0.5 s (single steps are noisy).
+    // Pressure p = (κ + κᵛ)ρ against ρ0 g depth, averaged over the last 0.5 s (single steps are
+    // noisy), for particles out of the boundary's reach (ρ_B = 0) and at least two particle
+    // spacings below the surface: the layer within r of a wall carries the column through the
+    // one-sided boundary force and has a larger pressure by design (see `dfsph`).
     let (mut num, mut den) = (0.0, 0.0);
     while sim.time() < 2.0 {
         let s = sim.step();
@@ -72,9 +79,10 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
             // The free surface where the column actually settled: the particle masses
             // (0.8 ρ0 (2r_p)³) make it lower than the block's initial top.
             let top = sim.particles.x.iter().map(|x| x.y).fold(f64::MIN, f64::max) + pr;
-            for (x, pi) in sim.particles.x.iter().zip(sim.pressures()) {
+            let rho_b: Vec<f64> = sim.boundary_density().collect();
+            for ((x, pi), rb) in sim.particles.x.iter().zip(sim.pressures()).zip(rho_b) {
                 let depth = top - x.y;
-                if depth > 0.5 * height {
+                if rb == 0.0 && depth > 4.0 * pr {
                     num += pi;
                     den += 1000.0 * 9.81 * depth;
                 }
@@ -90,10 +98,69 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
         "{s:?}"
     );
     let ratio = num / den;
-    println!("pressure / (ρ0 g depth) in the lower half: {ratio}");
-    // Not asserted yet: the ratio comes out near 1.7 for this column (1.8 for a column a third
-    // as wide), so p = κρ of the constant-density solver alone is not yet a faithful pressure
-    // read-out (the divergence solver and the per-step correction of the residual compression
-    // share the work; open in the fluid issue). It must at least be positive and finite.
-    assert!(ratio.is_finite() && ratio > 0.0, "pressure ratio {ratio}");
+    println!("pressure / (ρ0 g depth) in the interior: {ratio}");
+    assert!((ratio - 1.0).abs() < 0.05, "pressure ratio {ratio}");
+}
+
+#[test]
+fn particles_placed_inside_a_wall_are_pushed_out_and_runs_do_not_depend_on_threads() {
+    let pr = 0.025;
+    let r = 4.0 * pr;
+    let map = tank_map([0.3, 0.3, 0.3], r);
+    // A block resting on the floor, plus three particles placed inside the walls (Φ < 0, but
+    // within the band of depth r): below the floor, behind a side wall and in a corner.
+    let mut fluid = Particles::block([-0.2, -0.25, -0.2], [0.2, 0.0, 0.2], pr);
+    let inside = [
+        Vector3::new(0.0, -0.33, 0.0),
+        Vector3::new(0.34, -0.1, 0.0),
+        Vector3::new(-0.33, -0.33, 0.33),
+    ];
+    for x in inside {
+        assert!(map.sample(&Point3::from(x)).phi < 0.0);
+    }
+    fluid.append(Particles::at(inside.to_vec()));
+    let n = fluid.len();
+    let params = DfsphParams {
+        particle_radius: pr,
+        resort_interval: 7,
+        ..DfsphParams::default()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut sim = Dfsph::new(params, fluid.clone(), vec![Boundary::fixed(map.clone())]);
+            // The constructor already pushed the three particles out.
+            let phi: Vec<f64> = sim.boundary_distance().collect();
+            assert!(
+                phi.iter().all(|&p| p > 0.0),
+                "min Φ {:?}",
+                phi.iter().copied().fold(f64::INFINITY, f64::min)
+            );
+            for _ in 0..40 {
+                let s = sim.step();
+                assert!(s.min_boundary_distance > 0.0, "{s:?}");
+            }
+            sim
+        })
+    };
+    let a = run(1);
+    let b = run(2);
+    assert_eq!(a.particles.len(), n, "no particle is lost");
+    assert!(
+        a.particles
+            .x
+            .iter()
+            .all(|x| x.iter().all(|v| v.is_finite()))
+    );
+    // Re-sorting (every 7 steps here) keeps every particle exactly once.
+    let mut ids = a.particles.id.clone();
+    ids.sort_unstable();
+    assert_eq!(ids, (0..n as u32).collect::<Vec<_>>());
+    // Bit-identical for 1 and 2 threads.
+    assert_eq!(a.particles.x, b.particles.x);
+    assert_eq!(a.particles.v, b.particles.v);
+    assert_eq!(a.particles.id, b.particles.id);
 }

@@ -1,29 +1,60 @@
 //! Divergence-free SPH (thesis chapter 6, Algorithms 6.1–6.3) with density-map boundaries
 //! (chapter 7, Sect. 7.5 "Incorporation into Existing Pressure Solvers").
 //!
-//! Particles are stored as structure of arrays ([`Particles`]). One [`Dfsph::step`]:
+//! Particles are stored as structure of arrays ([`Particles`]). One [`Dfsph::step`]
+//! (Algorithm 6.1, lines 8–18):
 //!
 //! 1. non-pressure accelerations (gravity, XSPH viscosity) and the CFL time step
-//!    `Δt = λ · 2 r_p / ‖v_max‖` within `[Δt_min, Δt_max]`; predicted velocities `v*`;
+//!    `Δt = λ · 0.4 · 2 r_p / ‖v_max‖` within `[Δt_min, Δt_max]` (λ = [`DfsphParams::cfl_factor`]);
+//!    predicted velocities `v*`;
 //! 2. the constant-density solver (Algorithm 6.3): at least 2 Jacobi iterations, until the
 //!    average predicted density error `(ρ* − ρ0)/ρ0` is below `η_ρ`; the prediction splits
-//!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B(x + Δt v*)`; negative
-//!    pressures are clamped (`ρ* ≥ ρ0`) for free surfaces; warm started;
-//! 3. positions `x += Δt v*`, neighbourhoods, densities `ρ = Σ m_j W_ij + ρ_B` and factors
-//!    `α_i = ρ_i / max(|Σ m_j ∇W_ij + ∇ρ_B|² + Σ |m_j ∇W_ij|², 10⁻⁶)` (Eq. 6.10);
+//!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B(x + Δt (v* − v_B))`, with
+//!    each boundary advanced to `t + Δt`; negative pressures are clamped (`ρ* ≥ ρ0`) for free
+//!    surfaces; warm started from the last step's stiffness, rescaled by `(Δt_old/Δt)²`;
+//! 3. positions `x += Δt v*`; a particle that crossed a boundary surface (Φ < 0) is projected
+//!    back along ∇Φ (see [Penetration](#penetration)); every [`DfsphParams::resort_interval`]
+//!    steps the particle arrays are re-sorted along the z-order curve; neighbourhoods, densities
+//!    `ρ = Σ m_j W_ij + ρ_B` and factors `α_i = ρ_i / max(|Σ m_j ∇W_ij + ∇ρ_B|² + Σ |m_j ∇W_ij|², 10⁻⁶)`
+//!    (Eq. 6.10 with `f_{j←i} = 0` for the boundary);
 //! 4. the divergence-free solver (Algorithm 6.2): at least 1 iteration, until the average
 //!    `Dρ/Dt · Δt / ρ0` is below `η_div`; warm started; optional ([`DfsphParams::divergence`]).
 //!
-//! A static density-map boundary acts on the fluid through `ρ_B` and `∇ρ_B` only, like a
-//! neighbour that receives no force (`f_{j←i} = 0` in Eq. 6.10): its pressure acceleration is
-//! `−(k_i/ρ_i) ∇ρ_B`. Boundaries are `(shared map, rigid transform)` pairs, so many instances
-//! of one map cost one map.
+//! A density-map boundary acts on the fluid through `ρ_B` and `∇ρ_B` only, like a neighbour
+//! that receives no force: its pressure acceleration is `−(κ_i/ρ_i) ∇ρ_B`, and the force the
+//! particle exerts on it is `m_i (p_i/ρ_i²) ∇ρ_B` with `p_i = κ_i ρ_i` (Sect. 7.5).
+//! Boundaries are `(shared map, rigid transform, velocity)` ([`Boundary`]), so many instances
+//! of one map cost one map, and moving bodies use the same interface.
 //!
-//! Every per-particle loop runs in parallel with rayon and writes only its own particle, so the
-//! result does not depend on the thread count (sums over neighbours run in neighbour-list order,
-//! which the search fixes).
+//! # Pressure
+//!
+//! [`Dfsph::pressures`] is `p_i = (κ_i + κ^v_i) ρ_i`, the stiffness of both solvers in the last
+//! step. In the interior of a resting column it is hydrostatic, `ρ0 g depth` within a few
+//! percent (tested). The layer of
+//! particles within the boundary's reach `r` carries the column's weight through the one-sided
+//! boundary force `(κ_i/ρ_i) ∇ρ_B`, whose integral over the layer is only the part of `ρ_B` the
+//! particles see, so its pressure is larger (about 3× for `r = 4 r_p`); it is a property of the
+//! boundary model, not of the fluid.
+//!
+//! # Penetration
+//!
+//! No particle may end up inside a boundary. After advection every particle with `Φ < 0`
+//! (inside a boundary, within the map's band) is moved along `∇Φ` to `Φ = r_p / 2` and loses the
+//! velocity component into the boundary. The CFL step bounds a step's displacement by
+//! `0.8 λ r_p`, less than the band's depth `r = 4 r_p` for `λ ≤ 1`, so a moving particle cannot
+//! jump over the band. A particle *placed* deeper than `r` inside a boundary lies in a culled
+//! cell, where the map reports nothing; scene loading removes such particles and says how many.
+//! Particles are never NaN: positions stay finite because every division is guarded.
+//!
+//! # Determinism
+//!
+//! Every per-particle loop runs in parallel with rayon and writes only its own particle; sums
+//! over neighbours run in neighbour-list order (fixed by the search) and reductions over all
+//! particles run sequentially. The result therefore does not depend on the thread count at
+//! all: runs are bit-identical for 1 or N threads.
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
@@ -47,11 +78,19 @@ pub struct Particles {
     pub kappa: Vec<f64>,
     /// Accumulated stiffness of the divergence-free solver (warm start).
     pub kappa_v: Vec<f64>,
+    /// A stable identifier per particle, kept through re-sorting (the index at creation).
+    pub id: Vec<u32>,
 }
 
 impl Particles {
     /// A block of particles on a cubic lattice of spacing `2 · radius`, filling the box
     /// `min..max` (at least one particle per axis).
+    ///
+    /// ```
+    /// use seam_runtime::dfsph::Particles;
+    /// let p = Particles::block([0.0; 3], [1.0; 3], 0.05);
+    /// assert_eq!(p.len(), 10 * 10 * 10);
+    /// ```
     pub fn block(min: [f64; 3], max: [f64; 3], radius: f64) -> Particles {
         let d = 2.0 * radius;
         let n = [0, 1, 2].map(|a| (((max[a] - min[a]) / d + 1e-9).floor() as usize).max(1));
@@ -80,7 +119,54 @@ impl Particles {
             alpha: vec![0.0; n],
             kappa: vec![0.0; n],
             kappa_v: vec![0.0; n],
+            id: (0..n as u32).collect(),
         }
+    }
+
+    /// Appends `other`, giving its particles identifiers after the existing ones.
+    pub fn append(&mut self, mut other: Particles) {
+        let base = self.id.iter().copied().max().map_or(0, |m| m + 1);
+        for id in &mut other.id {
+            *id += base;
+        }
+        self.x.append(&mut other.x);
+        self.v.append(&mut other.v);
+        self.density.append(&mut other.density);
+        self.alpha.append(&mut other.alpha);
+        self.kappa.append(&mut other.kappa);
+        self.kappa_v.append(&mut other.kappa_v);
+        self.id.append(&mut other.id);
+    }
+
+    /// Keeps the particles for which `keep` is true.
+    pub fn retain(&mut self, mut keep: impl FnMut(&Vector3<f64>) -> bool) {
+        let mask: Vec<bool> = self.x.iter().map(&mut keep).collect();
+        fn filter<T: Copy>(v: &mut Vec<T>, mask: &[bool]) {
+            let mut it = mask.iter();
+            v.retain(|_| *it.next().unwrap_or(&false));
+        }
+        filter(&mut self.x, &mask);
+        filter(&mut self.v, &mask);
+        filter(&mut self.density, &mask);
+        filter(&mut self.alpha, &mask);
+        filter(&mut self.kappa, &mask);
+        filter(&mut self.kappa_v, &mask);
+        filter(&mut self.id, &mask);
+    }
+
+    /// Reorders every array so that new particle `i` is old particle `order[i]` (`order` a
+    /// permutation of `0..len`).
+    fn permute(&mut self, order: &[u32]) {
+        fn apply<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+            *v = order.par_iter().map(|&i| v[i as usize]).collect();
+        }
+        apply(&mut self.x, order);
+        apply(&mut self.v, order);
+        apply(&mut self.density, order);
+        apply(&mut self.alpha, order);
+        apply(&mut self.kappa, order);
+        apply(&mut self.kappa_v, order);
+        apply(&mut self.id, order);
     }
 
     /// Number of particles.
@@ -94,25 +180,57 @@ impl Particles {
     }
 }
 
-/// A boundary object: a shared density map placed by a rigid transform.
+/// A boundary object: a shared density map placed by a rigid transform and moving with a
+/// rigid velocity (zero for static boundaries).
 #[derive(Clone)]
 pub struct Boundary {
     /// The map (shared between instances).
     pub map: Arc<DensityMap>,
     /// Orientation of the map's frame in the world.
     pub rotation: UnitQuaternion<f64>,
-    /// Position of the map's origin in the world.
+    /// Position of the map's origin in the world (the body's centre `c`).
     pub translation: Vector3<f64>,
+    /// Linear velocity of the map's origin.
+    pub linear_velocity: Vector3<f64>,
+    /// Angular velocity (world frame).
+    pub angular_velocity: Vector3<f64>,
 }
 
 impl Boundary {
-    /// A boundary in the map's own frame.
+    /// A static boundary in the map's own frame.
     pub fn fixed(map: Arc<DensityMap>) -> Boundary {
+        Boundary::placed(map, UnitQuaternion::identity(), Vector3::zeros())
+    }
+
+    /// A static boundary placed by a rigid transform.
+    pub fn placed(
+        map: Arc<DensityMap>,
+        rotation: UnitQuaternion<f64>,
+        translation: Vector3<f64>,
+    ) -> Boundary {
         Boundary {
             map,
-            rotation: UnitQuaternion::identity(),
-            translation: Vector3::zeros(),
+            rotation,
+            translation,
+            linear_velocity: Vector3::zeros(),
+            angular_velocity: Vector3::zeros(),
         }
+    }
+
+    /// `true` when the boundary moves.
+    pub fn is_moving(&self) -> bool {
+        self.linear_velocity != Vector3::zeros() || self.angular_velocity != Vector3::zeros()
+    }
+
+    /// The velocity of the boundary's material at world point `x`: `v + ω × (x − c)`.
+    pub fn velocity_at(&self, x: &Vector3<f64>) -> Vector3<f64> {
+        self.linear_velocity + self.angular_velocity.cross(&(x - self.translation))
+    }
+
+    /// The pose after `dt` at the current velocities (explicit, for the density prediction).
+    pub fn pose_after(&self, dt: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        let rotation = UnitQuaternion::from_scaled_axis(self.angular_velocity * dt) * self.rotation;
+        (rotation, self.translation + self.linear_velocity * dt)
     }
 }
 
@@ -125,15 +243,15 @@ pub struct DfsphParams {
     pub rest_density: f64,
     /// Gravity.
     pub gravity: [f64; 3],
-    /// Average density error target of the constant-density solver, relative to ρ0.
+    /// Average density error target η_ρ of the constant-density solver, relative to ρ0.
     pub density_tolerance: f64,
-    /// Average divergence error target (Dρ/Dt · Δt / ρ0).
+    /// Average divergence error target η_div (`Dρ/Dt · Δt / ρ0`).
     pub divergence_tolerance: f64,
     /// Iteration limit of each solver.
     pub max_iterations: usize,
-    /// CFL factor λ.
-    pub cfl: f64,
-    /// Smallest and largest time step.
+    /// CFL factor λ: `Δt = λ · 0.4 · 2 r_p / ‖v_max‖`.
+    pub cfl_factor: f64,
+    /// Smallest and largest time step. Equal values give a fixed step.
     pub dt_range: [f64; 2],
     /// XSPH viscosity coefficient.
     pub viscosity: f64,
@@ -141,6 +259,8 @@ pub struct DfsphParams {
     pub divergence: bool,
     /// Warm-start both solvers from the previous step's stiffness.
     pub warm_start: bool,
+    /// Re-sort the particle arrays along the z-order curve every this many steps (0: never).
+    pub resort_interval: usize,
 }
 
 impl Default for DfsphParams {
@@ -152,12 +272,39 @@ impl Default for DfsphParams {
             density_tolerance: 1e-4,
             divergence_tolerance: 1e-3,
             max_iterations: 100,
-            cfl: 0.4,
+            cfl_factor: 1.0,
             dt_range: [1e-5, 5e-3],
             viscosity: 0.01,
             divergence: true,
             warm_start: true,
+            resort_interval: 100,
         }
+    }
+}
+
+/// Wall-clock seconds of the parts of one step (the breakdown of Table 6.3).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepTimings {
+    /// Neighbourhood search (and the z-order re-sort when it happens).
+    pub neighborhood: f64,
+    /// Boundary lookups, densities and factors α.
+    pub factors: f64,
+    /// Non-pressure accelerations and the time step.
+    pub non_pressure: f64,
+    /// The constant-density solver.
+    pub density_solver: f64,
+    /// The divergence-free solver.
+    pub divergence_solver: f64,
+}
+
+impl StepTimings {
+    /// The sum of the parts.
+    pub fn total(&self) -> f64 {
+        self.neighborhood
+            + self.factors
+            + self.non_pressure
+            + self.density_solver
+            + self.divergence_solver
     }
 }
 
@@ -178,8 +325,34 @@ pub struct StepStats {
     pub avg_divergence_error: f64,
     /// Kinetic energy.
     pub kinetic_energy: f64,
-    /// Smallest Φ over particles and boundaries (+∞ far from every boundary).
+    /// Smallest Φ over particles and boundaries after the step (+∞ far from every boundary).
     pub min_boundary_distance: f64,
+    /// Particles projected out of a boundary in this step.
+    pub projected: usize,
+    /// Where the time went.
+    pub timings: StepTimings,
+}
+
+/// Per-particle boundary lookups, summed over the boundaries.
+#[derive(Debug, Clone, Copy)]
+struct BoundaryAt {
+    rho: f64,
+    grad: Vector3<f64>,
+    /// Smallest Φ and the ∇Φ of that boundary.
+    phi: f64,
+    grad_phi: Vector3<f64>,
+    /// `∇ρ_B · v_B` summed over the boundaries (0 for static ones).
+    rate: f64,
+}
+
+impl BoundaryAt {
+    const NONE: BoundaryAt = BoundaryAt {
+        rho: 0.0,
+        grad: Vector3::new(0.0, 0.0, 0.0),
+        phi: f64::INFINITY,
+        grad_phi: Vector3::new(0.0, 0.0, 0.0),
+        rate: 0.0,
+    };
 }
 
 /// The DFSPH solver state.
@@ -188,37 +361,56 @@ pub struct Dfsph {
     pub params: DfsphParams,
     /// The fluid.
     pub particles: Particles,
-    /// Static boundaries.
+    /// Boundaries.
     pub boundaries: Vec<Boundary>,
     kernel: CubicSpline,
     mass: f64,
     search: NeighborSearch,
-    boundary_rho: Vec<f64>,
-    boundary_grad: Vec<Vector3<f64>>,
-    phi: Vec<f64>,
+    at: Vec<BoundaryAt>,
+    // Scratch, reused every step (no allocation in the solver loops).
+    v: Vec<Vector3<f64>>,
+    scalar: Vec<f64>,
+    k: Vec<f64>,
+    k_sum: Vec<f64>,
     time: f64,
     last_dt: f64,
+    steps: usize,
 }
 
 impl Dfsph {
     /// A solver for `particles` between `boundaries`. Particle masses are `ρ0 · 0.8 (2 r_p)³`,
     /// as in SPlisHSPlasH (a lattice block then starts at about ρ0).
+    ///
+    /// ```
+    /// use seam_runtime::dfsph::{Dfsph, DfsphParams, Particles};
+    /// // A falling block, no boundaries.
+    /// let fluid = Particles::block([0.0; 3], [0.2; 3], 0.025);
+    /// let mut sim = Dfsph::new(DfsphParams::default(), fluid, vec![]);
+    /// let s = sim.step();
+    /// assert!(s.dt > 0.0 && sim.particles.v[0].y < 0.0);
+    /// ```
     pub fn new(params: DfsphParams, particles: Particles, boundaries: Vec<Boundary>) -> Dfsph {
         let d = 2.0 * params.particle_radius;
+        let n = particles.len();
         let mut s = Dfsph {
             kernel: CubicSpline::new(4.0 * params.particle_radius),
             mass: params.rest_density * 0.8 * d * d * d,
             search: NeighborSearch::default(),
-            boundary_rho: vec![0.0; particles.len()],
-            boundary_grad: vec![Vector3::zeros(); particles.len()],
-            phi: vec![f64::INFINITY; particles.len()],
+            at: vec![BoundaryAt::NONE; n],
+            v: vec![Vector3::zeros(); n],
+            scalar: vec![0.0; n],
+            k: vec![0.0; n],
+            k_sum: vec![0.0; n],
             params,
             particles,
             boundaries,
             time: 0.0,
             last_dt: params.dt_range[1],
+            steps: 0,
         };
-        s.update_neighbors_and_factors();
+        let mut t = StepTimings::default();
+        s.project_out_of_boundaries(None);
+        s.update_neighbors_and_factors(&mut t);
         s
     }
 
@@ -227,56 +419,177 @@ impl Dfsph {
         self.time
     }
 
+    /// Steps taken.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
     /// Particle mass.
     pub fn mass(&self) -> f64 {
         self.mass
     }
 
-    /// Pressure of every particle (`p_i = κ_i ρ_i`, from the constant-density solver).
+    /// The kernel.
+    pub fn kernel(&self) -> &CubicSpline {
+        &self.kernel
+    }
+
+    /// The neighbour lists of the current positions.
+    pub fn neighbors(&self) -> &NeighborSearch {
+        &self.search
+    }
+
+    /// Pressure of every particle: `p_i = (κ_i + κ^v_i) ρ_i`, the stiffness both solvers
+    /// applied in the last step (warm starts included), so that `−Σ m_j (p_i/ρ_i² + p_j/ρ_j²)
+    /// ∇W_ij` is the pressure acceleration the step applied.
     pub fn pressures(&self) -> Vec<f64> {
         let p = &self.particles;
-        p.kappa.iter().zip(&p.density).map(|(k, r)| k * r).collect()
+        (0..p.len())
+            .map(|i| (p.kappa[i] + p.kappa_v[i]) * p.density[i])
+            .collect()
     }
 
-    /// ρ_B, ∇ρ_B and the smallest Φ at `x`, summed over the boundaries.
-    fn sample_boundaries(&self, x: &Vector3<f64>) -> (f64, Vector3<f64>, f64) {
-        let mut rho = 0.0;
-        let mut grad = Vector3::zeros();
-        let mut phi = f64::INFINITY;
-        for b in &self.boundaries {
-            let s = b
-                .map
-                .get()
-                .sample_rigid(&Point3::from(*x), &b.rotation, &b.translation);
-            rho += s.rho;
-            grad += s.grad_rho;
-            phi = phi.min(s.phi);
+    /// The boundary density `ρ_B` at every particle (summed over boundaries).
+    pub fn boundary_density(&self) -> impl ExactSizeIterator<Item = f64> + '_ {
+        self.at.iter().map(|a| a.rho)
+    }
+
+    /// The smallest Φ over the boundaries at every particle (+∞ outside every band).
+    pub fn boundary_distance(&self) -> impl ExactSizeIterator<Item = f64> + '_ {
+        self.at.iter().map(|a| a.phi)
+    }
+
+    /// The force every particle exerts on boundary `b`, summed, and its torque about the
+    /// boundary's origin: `f_{B←i} = m_i (p_i/ρ_i²) ∇ρ_B` (Sect. 7.5), with the pressures of
+    /// [`Dfsph::pressures`]. The total momentum of fluid and body is conserved when the
+    /// body receives this force.
+    pub fn boundary_force(&self, b: usize) -> (Vector3<f64>, Vector3<f64>) {
+        let Some(bd) = self.boundaries.get(b) else {
+            return (Vector3::zeros(), Vector3::zeros());
+        };
+        let map = bd.map.get();
+        let p = &self.particles;
+        let mut f = Vector3::zeros();
+        let mut torque = Vector3::zeros();
+        for i in 0..p.len() {
+            let s = map.sample_rigid(&Point3::from(p.x[i]), &bd.rotation, &bd.translation);
+            if s.rho > 0.0 {
+                let k = p.kappa[i] + p.kappa_v[i];
+                let fi = s.grad_rho * (self.mass * k / p.density[i]);
+                f += fi;
+                torque += (p.x[i] - bd.translation).cross(&fi);
+            }
         }
-        (rho, grad, phi)
+        (f, torque)
     }
 
-    fn update_neighbors_and_factors(&mut self) {
-        let pos: Vec<[f64; 3]> = self.particles.x.iter().map(|v| [v.x, v.y, v.z]).collect();
-        self.search = NeighborSearch::new(&pos, self.kernel.radius());
-        let samples: Vec<(f64, Vector3<f64>, f64)> = self
-            .particles
+    /// Boundary lookups at `x` with the boundaries at their poses `poses` (current when
+    /// `None`); the particle velocity `v` (for the boundary part of Dρ/Dt).
+    fn lookup(
+        boundaries: &[Boundary],
+        poses: Option<&[(UnitQuaternion<f64>, Vector3<f64>)]>,
+        x: &Vector3<f64>,
+    ) -> BoundaryAt {
+        let mut out = BoundaryAt::NONE;
+        for (bi, b) in boundaries.iter().enumerate() {
+            let (rot, trans) = match poses {
+                Some(p) => (&p[bi].0, &p[bi].1),
+                None => (&b.rotation, &b.translation),
+            };
+            let s = b.map.get().sample_rigid(&Point3::from(*x), rot, trans);
+            if !s.in_band {
+                continue;
+            }
+            out.rho += s.rho;
+            out.grad += s.grad_rho;
+            if b.is_moving() {
+                out.rate += s.grad_rho.dot(&b.velocity_at(x));
+            }
+            if s.phi < out.phi {
+                out.phi = s.phi;
+                out.grad_phi = s.grad_phi;
+            }
+        }
+        out
+    }
+
+    /// Moves every particle with Φ < 0 to Φ = r_p/2 along ∇Φ and removes its velocity into the
+    /// boundary (from `v` when given, else from the particle velocities). Returns how many.
+    fn project_out_of_boundaries(&mut self, v: Option<&mut [Vector3<f64>]>) -> usize {
+        if self.boundaries.is_empty() {
+            return 0;
+        }
+        let gap = 0.5 * self.params.particle_radius;
+        let boundaries = &self.boundaries;
+        let vel: &mut [Vector3<f64>] = match v {
+            Some(v) => v,
+            None => &mut self.particles.v,
+        };
+        self.particles
+            .x
+            .par_iter_mut()
+            .zip(vel.par_iter_mut())
+            .map(|(x, v)| {
+                let mut moved = false;
+                // The linearisation may fall short near corners: a few passes.
+                for _ in 0..4 {
+                    let a = Dfsph::lookup(boundaries, None, x);
+                    if a.phi.is_nan() || a.phi >= 0.0 {
+                        break;
+                    }
+                    let g = a.grad_phi;
+                    let norm = g.norm();
+                    if !norm.is_finite() || norm <= 1e-12 {
+                        break;
+                    }
+                    let n = g / norm;
+                    *x += n * ((gap - a.phi) / norm);
+                    let vn = v.dot(&n);
+                    if vn < 0.0 {
+                        *v -= n * vn;
+                    }
+                    moved = true;
+                }
+                usize::from(moved)
+            })
+            .sum()
+    }
+
+    /// Neighbourhoods (with the z-order re-sort when due), boundary lookups, densities and
+    /// factors α at the current positions.
+    fn update_neighbors_and_factors(&mut self, t: &mut StepTimings) {
+        let start = Instant::now();
+        let search = |x: &[Vector3<f64>], r: f64| {
+            let pos: Vec<[f64; 3]> = x.iter().map(|v| [v.x, v.y, v.z]).collect();
+            NeighborSearch::new(&pos, r)
+        };
+        self.search = search(&self.particles.x, self.kernel.radius());
+        let interval = self.params.resort_interval;
+        if interval > 0 && self.steps.is_multiple_of(interval) {
+            let order = self.search.order().to_vec();
+            self.particles.permute(&order);
+            let v = std::mem::take(&mut self.v);
+            self.v = order.iter().map(|&i| v[i as usize]).collect();
+            self.search = search(&self.particles.x, self.kernel.radius());
+        }
+        t.neighborhood += start.elapsed().as_secs_f64();
+        let start = Instant::now();
+        let boundaries = &self.boundaries;
+        self.particles
             .x
             .par_iter()
-            .map(|x| self.sample_boundaries(x))
-            .collect();
-        for (i, (r, g, phi)) in samples.into_iter().enumerate() {
-            self.boundary_rho[i] = r;
-            self.boundary_grad[i] = g;
-            self.phi[i] = phi;
-        }
+            .zip(self.at.par_iter_mut())
+            .for_each(|(x, a)| *a = Dfsph::lookup(boundaries, None, x));
         let (w, m, s) = (&self.kernel, self.mass, &self.search);
-        let x = &self.particles.x;
-        let (brho, bgrad) = (&self.boundary_rho, &self.boundary_grad);
-        let out: Vec<(f64, f64)> = (0..x.len())
-            .into_par_iter()
-            .map(|i| {
-                let mut rho = m * w.value(0.0) + brho[i];
-                let mut sum = bgrad[i];
+        let (x, at) = (&self.particles.x, &self.at);
+        self.particles
+            .density
+            .par_iter_mut()
+            .zip(self.particles.alpha.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (rho_i, alpha_i))| {
+                let mut rho = m * w.value(0.0) + at[i].rho;
+                let mut sum = at[i].grad;
                 let mut sq = 0.0;
                 for &j in s.neighbors(i) {
                     let r = x[i] - x[j as usize];
@@ -287,40 +600,33 @@ impl Dfsph {
                     sq += g.norm_squared();
                 }
                 let denom = sum.norm_squared() + sq;
-                (rho, rho / denom.max(1e-6))
-            })
-            .collect();
-        for (i, (rho, alpha)) in out.into_iter().enumerate() {
-            self.particles.density[i] = rho;
-            self.particles.alpha[i] = alpha;
-        }
+                *rho_i = rho;
+                *alpha_i = rho / denom.max(1e-6);
+            });
+        t.factors += start.elapsed().as_secs_f64();
     }
 
-    /// `Σ m_j (v_i − v_j)·∇W_ij` (the fluid part of Dρ/Dt) for every particle.
-    fn fluid_density_rate(&self, v: &[Vector3<f64>]) -> Vec<f64> {
+    /// `out_i = Σ m_j (v_i − v_j)·∇W_ij` (the fluid part of Dρ/Dt) for every particle.
+    fn fluid_density_rate(&self, v: &[Vector3<f64>], out: &mut [f64]) {
         let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
-        (0..x.len())
-            .into_par_iter()
-            .map(|i| {
-                let mut rate = 0.0;
-                for &j in s.neighbors(i) {
-                    let r = x[i] - x[j as usize];
-                    let g = r * (m * w.gradient_factor(r.norm()));
-                    rate += (v[i] - v[j as usize]).dot(&g);
-                }
-                rate
-            })
-            .collect()
+        out.par_iter_mut().enumerate().for_each(|(i, rate)| {
+            let mut sum = 0.0;
+            for &j in s.neighbors(i) {
+                let r = x[i] - x[j as usize];
+                let g = r * (m * w.gradient_factor(r.norm()));
+                sum += (v[i] - v[j as usize]).dot(&g);
+            }
+            *rate = sum;
+        });
     }
 
     /// `v_i −= Δt (Σ m_j (k_i/ρ_i + k_j/ρ_j) ∇W_ij + (k_i/ρ_i) ∇ρ_B)` for stiffness `k`.
     fn apply_stiffness(&self, k: &[f64], dt: f64, v: &mut [Vector3<f64>]) {
         let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
-        let rho = &self.particles.density;
-        let bgrad = &self.boundary_grad;
+        let (rho, at) = (&self.particles.density, &self.at);
         v.par_iter_mut().enumerate().for_each(|(i, vi)| {
             let ki = k[i] / rho[i];
-            let mut dv = bgrad[i] * ki;
+            let mut dv = at[i].grad * ki;
             for &j in s.neighbors(i) {
                 let j = j as usize;
                 let r = x[i] - x[j];
@@ -331,7 +637,157 @@ impl Dfsph {
         });
     }
 
-    /// One simulation step (Algorithm 6.1, from line 8).
+    /// The time step from the CFL condition.
+    fn time_step(&self) -> f64 {
+        let p = &self.params;
+        let vmax = self
+            .particles
+            .v
+            .iter()
+            .map(|v| v.norm())
+            .fold(0.0, f64::max);
+        let dt = if vmax > 0.0 {
+            p.cfl_factor * 0.4 * 2.0 * p.particle_radius / vmax
+        } else {
+            p.dt_range[1]
+        };
+        dt.clamp(p.dt_range[0], p.dt_range[1])
+    }
+
+    /// Predicted velocities `v* = v + Δt (g + XSPH)` into `self.v`.
+    fn non_pressure(&mut self, dt: f64) {
+        let gravity = Vector3::from(self.params.gravity);
+        let visc = self.params.viscosity;
+        let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
+        let (vel, rho) = (&self.particles.v, &self.particles.density);
+        self.v.par_iter_mut().enumerate().for_each(|(i, out)| {
+            let mut xsph = Vector3::zeros();
+            for &j in s.neighbors(i) {
+                let j = j as usize;
+                let d = (x[i] - x[j]).norm();
+                xsph += (vel[j] - vel[i]) * (m / rho[j] * w.value(d));
+            }
+            *out = vel[i] + xsph * visc + gravity * dt;
+        });
+    }
+
+    /// The constant-density solver (Algorithm 6.3) on `self.v`; returns the iterations.
+    fn solve_density(&mut self, dt: f64) -> usize {
+        let n = self.particles.len();
+        let p = self.params;
+        let rho0 = p.rest_density;
+        let mut v = std::mem::take(&mut self.v);
+        let mut rate = std::mem::take(&mut self.scalar);
+        let mut k = std::mem::take(&mut self.k);
+        let mut k_sum = std::mem::take(&mut self.k_sum);
+        k_sum.fill(0.0);
+        if p.warm_start {
+            // κ scales with 1/Δt²: rescale the last step's stiffness to this step.
+            let s = 0.5 * (self.last_dt / dt).powi(2);
+            for (ks, kp) in k_sum.iter_mut().zip(&self.particles.kappa) {
+                *ks = kp * s;
+            }
+            self.apply_stiffness(&k_sum, dt, &mut v);
+        }
+        let poses: Vec<_> = self.boundaries.iter().map(|b| b.pose_after(dt)).collect();
+        let inv_dt2 = 1.0 / (dt * dt);
+        let mut iter = 0;
+        loop {
+            self.fluid_density_rate(&v, &mut rate);
+            // rate ← predicted density error ρ*/ρ0 − 1 ≥ 0.
+            let (x, at, dens) = (&self.particles.x, &self.at, &self.particles.density);
+            let boundaries = &self.boundaries;
+            let poses = &poses[..];
+            rate.par_iter_mut().enumerate().for_each(|(i, r)| {
+                let rho_f = dens[i] - at[i].rho;
+                let xp = x[i] + v[i] * dt;
+                let rho_b: f64 = boundaries
+                    .iter()
+                    .zip(poses)
+                    .map(|(b, (rot, trans))| {
+                        let local = rot.inverse_transform_vector(&(xp - trans));
+                        b.map.get().density(&Point3::from(local))
+                    })
+                    .sum();
+                *r = ((rho_f + dt * *r + rho_b) / rho0 - 1.0).max(0.0);
+            });
+            let avg = rate.iter().sum::<f64>() / n as f64;
+            iter += 1;
+            if (avg <= p.density_tolerance && iter > 2) || iter > p.max_iterations {
+                break;
+            }
+            let alpha = &self.particles.alpha;
+            k.par_iter_mut()
+                .enumerate()
+                .for_each(|(i, ki)| *ki = rate[i] * rho0 * inv_dt2 * alpha[i]);
+            self.apply_stiffness(&k, dt, &mut v);
+            for (s, ki) in k_sum.iter_mut().zip(&k) {
+                *s += ki;
+            }
+        }
+        self.particles.kappa.copy_from_slice(&k_sum);
+        self.v = v;
+        self.scalar = rate;
+        self.k = k;
+        self.k_sum = k_sum;
+        iter - 1
+    }
+
+    /// The divergence-free solver (Algorithm 6.2) on `self.v`; returns the iterations and the
+    /// final average error.
+    fn solve_divergence(&mut self, dt: f64) -> (usize, f64) {
+        let n = self.particles.len();
+        let p = self.params;
+        let rho0 = p.rest_density;
+        let mut v = std::mem::take(&mut self.v);
+        let mut rate = std::mem::take(&mut self.scalar);
+        let mut k = std::mem::take(&mut self.k);
+        let mut k_sum = std::mem::take(&mut self.k_sum);
+        k_sum.fill(0.0);
+        if p.warm_start {
+            let s = 0.5 * self.last_dt / dt;
+            for (ks, kp) in k_sum.iter_mut().zip(&self.particles.kappa_v) {
+                *ks = kp * s;
+            }
+            self.apply_stiffness(&k_sum, dt, &mut v);
+        }
+        let mut iter = 0;
+        let mut avg;
+        loop {
+            self.fluid_density_rate(&v, &mut rate);
+            let (at, s) = (&self.at, &self.search);
+            rate.par_iter_mut().enumerate().for_each(|(i, r)| {
+                let total = *r + v[i].dot(&at[i].grad) - at[i].rate;
+                // Only compression is corrected, and not at sparse free surfaces.
+                *r = if s.neighbors(i).len() < 20 {
+                    0.0
+                } else {
+                    total.max(0.0)
+                };
+            });
+            avg = rate.iter().sum::<f64>() / n as f64 * dt / rho0;
+            iter += 1;
+            if (avg <= p.divergence_tolerance && iter > 1) || iter > p.max_iterations {
+                break;
+            }
+            let alpha = &self.particles.alpha;
+            k.par_iter_mut()
+                .enumerate()
+                .for_each(|(i, ki)| *ki = rate[i] / dt * alpha[i]);
+            self.apply_stiffness(&k, dt, &mut v);
+            for (s, ki) in k_sum.iter_mut().zip(&k) {
+                *s += ki;
+            }
+        }
+        self.particles.kappa_v.copy_from_slice(&k_sum);
+        self.v = v;
+        self.scalar = rate;
+        self.k = k;
+        self.k_sum = k_sum;
+        (iter - 1, avg)
+    }
+
+    /// One simulation step (Algorithm 6.1, lines 8–18).
     pub fn step(&mut self) -> StepStats {
         let n = self.particles.len();
         let p = self.params;
@@ -340,131 +796,49 @@ impl Dfsph {
             return stats;
         }
         let rho0 = p.rest_density;
+        let mut t = StepTimings::default();
         // 1. Non-pressure accelerations, CFL step, predicted velocities.
-        let gravity = Vector3::from(p.gravity);
-        let vmax = self
-            .particles
-            .v
-            .iter()
-            .map(|v| v.norm())
-            .fold(0.0, f64::max);
-        let dt_cfl = if vmax > 0.0 {
-            p.cfl * 2.0 * p.particle_radius / vmax
-        } else {
-            p.dt_range[1]
-        };
-        let dt = dt_cfl.clamp(p.dt_range[0], p.dt_range[1]);
+        let start = Instant::now();
+        let dt = self.time_step();
         stats.dt = dt;
-        let mut v: Vec<Vector3<f64>> = {
-            let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
-            let (vel, rho) = (&self.particles.v, &self.particles.density);
-            (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let mut xsph = Vector3::zeros();
-                    for &j in s.neighbors(i) {
-                        let j = j as usize;
-                        let d = (x[i] - x[j]).norm();
-                        xsph += (vel[j] - vel[i]) * (m / rho[j] * w.value(d));
-                    }
-                    vel[i] + xsph * p.viscosity + gravity * dt
-                })
-                .collect()
-        };
+        self.non_pressure(dt);
+        t.non_pressure = start.elapsed().as_secs_f64();
         // 2. Constant-density solver (Algorithm 6.3).
-        let inv_dt2 = 1.0 / (dt * dt);
-        let mut k_sum = vec![0.0; n];
-        if p.warm_start {
-            // k scales with 1/Δt²: rescale the last step's stiffness to this step.
-            let s = 0.5 * (self.last_dt / dt).powi(2);
-            let warm: Vec<f64> = self.particles.kappa.iter().map(|k| k * s).collect();
-            self.apply_stiffness(&warm, dt, &mut v);
-            k_sum.clone_from(&warm);
+        let start = Instant::now();
+        stats.density_iterations = self.solve_density(dt);
+        t.density_solver = start.elapsed().as_secs_f64();
+        // 3. Advection (boundaries included), projection, neighbourhoods, densities, factors.
+        let mut v = std::mem::take(&mut self.v);
+        self.particles
+            .x
+            .par_iter_mut()
+            .zip(&v)
+            .for_each(|(x, vi)| *x += vi * dt);
+        for b in &mut self.boundaries {
+            (b.rotation, b.translation) = b.pose_after(dt);
         }
-        let mut iter = 0;
-        loop {
-            let rate = self.fluid_density_rate(&v);
-            let predicted: Vec<f64> = (0..n)
-                .into_par_iter()
-                .map(|i| {
-                    let x = &self.particles.x[i];
-                    let rho_f = self.particles.density[i] - self.boundary_rho[i];
-                    let (rho_b, _, _) = self.sample_boundaries(&(x + v[i] * dt));
-                    (rho_f + dt * rate[i] + rho_b).max(rho0)
-                })
-                .collect();
-            let avg = predicted.iter().map(|r| r - rho0).sum::<f64>() / n as f64 / rho0;
-            iter += 1;
-            if (avg <= p.density_tolerance && iter > 2) || iter > p.max_iterations {
-                break;
-            }
-            let k: Vec<f64> = (0..n)
-                .map(|i| (predicted[i] - rho0) * inv_dt2 * self.particles.alpha[i])
-                .collect();
-            self.apply_stiffness(&k, dt, &mut v);
-            for (s, ki) in k_sum.iter_mut().zip(&k) {
-                *s += ki;
-            }
-        }
-        stats.density_iterations = iter - 1;
-        self.particles.kappa = k_sum;
-        // 3. Advection, neighbourhoods, densities and factors.
-        for (x, vi) in self.particles.x.iter_mut().zip(&v) {
-            *x += vi * dt;
-        }
-        self.update_neighbors_and_factors();
+        stats.projected = self.project_out_of_boundaries(Some(&mut v));
+        self.v = v;
+        self.steps += 1;
+        self.update_neighbors_and_factors(&mut t);
         // 4. Divergence-free solver (Algorithm 6.2).
+        let start = Instant::now();
         if p.divergence {
-            let mut kv_sum = vec![0.0; n];
-            if p.warm_start {
-                let s = 0.5 * self.last_dt / dt;
-                let warm: Vec<f64> = self.particles.kappa_v.iter().map(|k| k * s).collect();
-                self.apply_stiffness(&warm, dt, &mut v);
-                kv_sum.clone_from(&warm);
-            }
-            let mut iter = 0;
-            loop {
-                let fluid = self.fluid_density_rate(&v);
-                let rates: Vec<f64> = (0..n)
-                    .map(|i| {
-                        let r = fluid[i] + v[i].dot(&self.boundary_grad[i]);
-                        // Only compression is corrected, and not at sparse free surfaces.
-                        if self.search.neighbors(i).len() < 20 {
-                            0.0
-                        } else {
-                            r.max(0.0)
-                        }
-                    })
-                    .collect();
-                let avg = rates.iter().sum::<f64>() / n as f64 * dt / rho0;
-                stats.avg_divergence_error = avg;
-                iter += 1;
-                if (avg <= p.divergence_tolerance && iter > 1) || iter > p.max_iterations {
-                    break;
-                }
-                let k: Vec<f64> = (0..n)
-                    .map(|i| rates[i] / dt * self.particles.alpha[i])
-                    .collect();
-                self.apply_stiffness(&k, dt, &mut v);
-                for (s, ki) in kv_sum.iter_mut().zip(&k) {
-                    *s += ki;
-                }
-            }
-            stats.divergence_iterations = iter - 1;
-            self.particles.kappa_v = kv_sum;
+            (stats.divergence_iterations, stats.avg_divergence_error) = self.solve_divergence(dt);
         }
-        self.particles.v = v;
+        t.divergence_solver = start.elapsed().as_secs_f64();
+        std::mem::swap(&mut self.particles.v, &mut self.v);
         self.time += dt;
         self.last_dt = dt;
         // Statistics.
-        let errs: Vec<f64> = self
-            .particles
-            .density
-            .iter()
-            .map(|r| ((r - rho0) / rho0).max(0.0))
-            .collect();
-        stats.avg_density_error = errs.iter().sum::<f64>() / n as f64;
-        stats.max_density_error = errs.iter().copied().fold(0.0, f64::max);
+        let (mut sum, mut max) = (0.0, 0.0f64);
+        for r in &self.particles.density {
+            let e = ((r - rho0) / rho0).max(0.0);
+            sum += e;
+            max = max.max(e);
+        }
+        stats.avg_density_error = sum / n as f64;
+        stats.max_density_error = max;
         stats.kinetic_energy = 0.5
             * self.mass
             * self
@@ -473,7 +847,8 @@ impl Dfsph {
                 .iter()
                 .map(|v| v.norm_squared())
                 .sum::<f64>();
-        stats.min_boundary_distance = self.phi.iter().copied().fold(f64::INFINITY, f64::min);
+        stats.min_boundary_distance = self.at.iter().map(|a| a.phi).fold(f64::INFINITY, f64::min);
+        stats.timings = t;
         stats
     }
 }
