@@ -32,10 +32,13 @@
 pub mod continuity;
 pub mod density_bake;
 pub mod distance;
+pub mod frames;
 pub mod grid;
 pub mod hp_fit;
 pub mod mesh;
 pub mod mesh_check;
 pub mod quadrature;
+pub mod scene;
 pub mod sdf_bake;
 pub mod shapes;
+pub mod simulation;

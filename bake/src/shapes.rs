@@ -154,6 +154,45 @@ impl Shape {
     }
 }
 
+impl Shape {
+    /// A closed, outward-oriented triangle mesh of a torus around the z axis with `around`
+    /// segments along the ring and `tube` segments around the tube (each at least 3), for
+    /// demos that need a mesh the project makes itself. Vertices lie on the surface, so the
+    /// mesh is inscribed: its distance differs from the analytic one by the chordal error.
+    ///
+    /// ```
+    /// use seam_bake::shapes::Shape;
+    /// let mesh = Shape::torus_mesh(0.6, 0.25, 48, 24);
+    /// assert_eq!(mesh.triangles.len(), 2 * 48 * 24);
+    /// assert!(mesh.signed_volume() > 0.0);
+    /// ```
+    pub fn torus_mesh(major: f64, minor: f64, around: u32, tube: u32) -> crate::mesh::TriangleMesh {
+        let (na, nt) = (around.max(3), tube.max(3));
+        let mut vertices = Vec::with_capacity((na * nt) as usize);
+        for i in 0..na {
+            let u = std::f64::consts::TAU * f64::from(i) / f64::from(na);
+            for j in 0..nt {
+                let v = std::f64::consts::TAU * f64::from(j) / f64::from(nt);
+                let ring = major + minor * v.cos();
+                vertices.push([ring * u.cos(), ring * u.sin(), minor * v.sin()]);
+            }
+        }
+        let id = |i: u32, j: u32| (i % na) * nt + (j % nt);
+        let mut triangles = Vec::with_capacity(2 * (na * nt) as usize);
+        for i in 0..na {
+            for j in 0..nt {
+                let (a, b, c, d) = (id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+                triangles.push([a, b, c]);
+                triangles.push([a, c, d]);
+            }
+        }
+        crate::mesh::TriangleMesh {
+            vertices,
+            triangles,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

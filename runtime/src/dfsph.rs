@@ -109,6 +109,37 @@ impl Particles {
         Particles::at(x)
     }
 
+    /// A block as SPlisHSPlasH fills one (its regular mode): `round(extent / 2r) − 1` particles
+    /// per axis (at least one) at `min + (i + 1) · 2r`, so the block keeps a gap of one particle
+    /// diameter to its faces. A 1 m cube at r = 0.025 gets 19³ = 6,859 particles.
+    ///
+    /// ```
+    /// use seam_runtime::dfsph::Particles;
+    /// assert_eq!(Particles::lattice([0.0; 3], [1.0; 3], 0.025).len(), 6859);
+    /// assert_eq!(Particles::lattice([0.0; 3], [1.0; 3], 0.0125).len(), 59319);
+    /// ```
+    pub fn lattice(min: [f64; 3], max: [f64; 3], radius: f64) -> Particles {
+        let d = 2.0 * radius;
+        let n = [0, 1, 2].map(|a| {
+            (((max[a] - min[a]) / d).round() as usize)
+                .saturating_sub(1)
+                .max(1)
+        });
+        let mut x = Vec::with_capacity(n[0] * n[1] * n[2]);
+        for k in 0..n[2] {
+            for j in 0..n[1] {
+                for i in 0..n[0] {
+                    x.push(Vector3::new(
+                        min[0] + (i + 1) as f64 * d,
+                        min[1] + (j + 1) as f64 * d,
+                        min[2] + (k + 1) as f64 * d,
+                    ));
+                }
+            }
+        }
+        Particles::at(x)
+    }
+
     /// Particles at rest at `x`.
     pub fn at(x: Vec<Vector3<f64>>) -> Particles {
         let n = x.len();

@@ -139,17 +139,3 @@ pub(crate) fn bake_grid(args: &GridArgs) -> CliResult<u64> {
     );
     Ok(written)
 }
-
-impl GridArgs {
-    /// The arguments of the demo's grid.
-    pub(crate) fn demo(output: PathBuf) -> GridArgs {
-        GridArgs {
-            shape: ShapeArg::Torus,
-            resolution: 64,
-            output,
-            precision: PrecisionArg::F32,
-            padding: 0.1,
-            compress: false,
-        }
-    }
-}

@@ -7,6 +7,7 @@ mod demo;
 mod info;
 mod pack;
 mod query;
+mod run;
 mod verify;
 
 use std::path::Path;
@@ -28,7 +29,8 @@ use seam_formats::Container;
                   seam verify torus.seam\n  \
                   seam bake sdf bunny.obj -o bunny.seam\n  \
                   printf '0 0 0\\n' | seam query bunny.seam --gradient\n  \
-                  seam pack torus.seam -o torus.packed.seam"
+                  seam pack torus.seam -o torus.packed.seam\n  \
+                  seam run assets/scenes/dam_break.json -o out/dam_break"
 )]
 pub(crate) struct Cli {
     #[command(subcommand)]
@@ -50,6 +52,8 @@ enum Command {
     Bake(bake::Command),
     /// Answer signed distance queries from an hp-SDF for points on standard input.
     Query(query::Args),
+    /// Simulate a scene file (DFSPH fluid, density-map boundaries) and write frames.
+    Run(run::Args),
     /// Bake the demo assets into a directory and describe them.
     Demo(demo::Args),
 }
@@ -120,6 +124,7 @@ pub(crate) fn run(cli: Cli) -> CliResult {
         Command::Unpack(args) => pack::run_unpack(&args),
         Command::Bake(cmd) => bake::run(cmd),
         Command::Query(args) => query::run(&args),
+        Command::Run(args) => run::run(&args),
         Command::Demo(args) => demo::run(&args),
     }
 }

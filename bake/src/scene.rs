@@ -1,0 +1,653 @@
+//! Scene files: fluid blocks, boundary objects and solver settings in JSON, the input of
+//! `seam run` (documented in `docs/scenes.md`).
+//!
+//! A scene is close in spirit to SPlisHSPlasH's: blocks of fluid particles, boundary objects
+//! (an analytic shape, a mesh, an hp-SDF or an already baked density map, each with a
+//! transform, static or animated), the solver's parameters and the output settings. Unknown
+//! keys, wrong types and out-of-range values are refused with the key's path and, for syntax
+//! and type errors, the line and column.
+//!
+//! ```
+//! use seam_bake::scene::Scene;
+//! let scene = Scene::from_json(r#"{
+//!     "solver": { "particle_radius": 0.025 },
+//!     "fluid": [ { "min": [-0.5, 0.0, -0.5], "max": [0.0, 0.5, 0.0] } ],
+//!     "boundaries": [ { "geometry": { "box": { "half": [1.0, 1.0, 1.0] } }, "invert": true } ]
+//! }"#)?;
+//! assert_eq!(scene.params().particle_radius, 0.025);
+//! assert!(Scene::from_json(r#"{ "solver": { "particle_radius": 0.025, "viscosty": 0.1 } }"#)
+//!     .unwrap_err().to_string().contains("unknown field `viscosty`"));
+//! # Ok::<(), seam_bake::scene::SceneError>(())
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Unit, UnitQuaternion, Vector3};
+use seam_runtime::dfsph::{DfsphParams, Particles};
+use serde::{Deserialize, Serialize};
+
+use crate::shapes::Shape;
+
+/// Why a scene cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file cannot be read.
+    #[error("cannot read the scene {path}: {source}")]
+    Io {
+        /// The scene file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid JSON, an unknown key or a wrong type.
+    #[error("{path}:{line}:{column}: {message}")]
+    Parse {
+        /// The scene file (`<string>` for text).
+        path: PathBuf,
+        /// Line (1-based).
+        line: usize,
+        /// Column (1-based).
+        column: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A value out of range or inconsistent with another.
+    #[error("{path}: `{key}`: {message}")]
+    Invalid {
+        /// The scene file (`<string>` for text).
+        path: PathBuf,
+        /// The key's path in the scene, for example `fluid[1].max`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+fn default_rest_density() -> f64 {
+    1000.0
+}
+fn default_gravity() -> [f64; 3] {
+    [0.0, -9.81, 0.0]
+}
+fn default_density_tolerance() -> f64 {
+    1e-4
+}
+fn default_divergence_tolerance() -> f64 {
+    1e-3
+}
+fn default_cfl() -> f64 {
+    1.0
+}
+fn default_dt_min() -> f64 {
+    1e-5
+}
+fn default_dt_max() -> f64 {
+    5e-3
+}
+fn default_viscosity() -> f64 {
+    0.01
+}
+fn default_true() -> bool {
+    true
+}
+fn default_max_iterations() -> usize {
+    100
+}
+fn default_resort() -> usize {
+    100
+}
+
+/// Solver settings (`"solver"`). Only `particle_radius` is required.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverSpec {
+    /// Particle radius r_p (m); the kernel support is 4 r_p.
+    pub particle_radius: f64,
+    /// Rest density ρ0 (kg/m³).
+    #[serde(default = "default_rest_density")]
+    pub rest_density: f64,
+    /// Gravity (m/s²).
+    #[serde(default = "default_gravity")]
+    pub gravity: [f64; 3],
+    /// Average density error target η_ρ, relative to ρ0 (0.0005 = 0.05 %).
+    #[serde(default = "default_density_tolerance")]
+    pub density_tolerance: f64,
+    /// Average divergence error target η_div, relative to ρ0 per step.
+    #[serde(default = "default_divergence_tolerance")]
+    pub divergence_tolerance: f64,
+    /// CFL factor λ: Δt = λ · 0.4 · 2 r_p / ‖v_max‖.
+    #[serde(default = "default_cfl")]
+    pub cfl_factor: f64,
+    /// Smallest time step (s).
+    #[serde(default = "default_dt_min")]
+    pub dt_min: f64,
+    /// Largest time step (s). `dt_min = dt_max` fixes the step.
+    #[serde(default = "default_dt_max")]
+    pub dt_max: f64,
+    /// XSPH viscosity coefficient.
+    #[serde(default = "default_viscosity")]
+    pub viscosity: f64,
+    /// Run the divergence-free solver.
+    #[serde(default = "default_true")]
+    pub divergence_solver: bool,
+    /// Warm-start both solvers.
+    #[serde(default = "default_true")]
+    pub warm_start: bool,
+    /// Iteration limit of each solver.
+    #[serde(default = "default_max_iterations")]
+    pub max_iterations: usize,
+    /// Re-sort particles along the z-order curve every this many steps (0: never).
+    #[serde(default = "default_resort")]
+    pub resort_interval: usize,
+}
+
+/// A block of fluid particles on a cubic lattice of spacing 2 r_p (`"fluid"` entries), filled
+/// as SPlisHSPlasH fills one: [`Particles::lattice`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FluidBlock {
+    /// Lower corner (m).
+    pub min: [f64; 3],
+    /// Upper corner (m).
+    pub max: [f64; 3],
+    /// Initial velocity (m/s).
+    #[serde(default)]
+    pub velocity: [f64; 3],
+}
+
+/// The geometry of a boundary object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Geometry {
+    /// An axis-aligned box centred at the origin.
+    Box {
+        /// Half the side lengths.
+        half: [f64; 3],
+    },
+    /// A sphere centred at the origin.
+    Sphere {
+        /// Radius.
+        radius: f64,
+    },
+    /// A torus around the z axis.
+    Torus {
+        /// Distance from the centre to the tube's centre line.
+        major: f64,
+        /// Tube radius.
+        minor: f64,
+    },
+    /// A capsule around the z axis.
+    Capsule {
+        /// Half the length of the axis segment.
+        half_length: f64,
+        /// Radius.
+        radius: f64,
+    },
+    /// A closed triangle mesh (OBJ, PLY, STL), path relative to the scene file.
+    Mesh {
+        /// The mesh file.
+        path: PathBuf,
+        /// Merge vertices closer than this before validation.
+        #[serde(default)]
+        weld: Option<f64>,
+        /// Uniform scale applied to the mesh's coordinates (before the object's transform).
+        #[serde(default)]
+        scale: Option<f64>,
+    },
+    /// An hp-SDF asset (`seam bake sdf`), path relative to the scene file.
+    Sdf {
+        /// The asset.
+        path: PathBuf,
+    },
+    /// A density map baked beforehand (`seam bake density-map`) for this scene's support
+    /// radius and rest density.
+    DensityMap {
+        /// The asset.
+        path: PathBuf,
+    },
+}
+
+impl Geometry {
+    /// The analytic shape, for the four shape variants.
+    pub fn shape(&self) -> Option<Shape> {
+        Some(match *self {
+            Geometry::Box { half } => Shape::Box { half },
+            Geometry::Sphere { radius } => Shape::Sphere { radius },
+            Geometry::Torus { major, minor } => Shape::Torus { major, minor },
+            Geometry::Capsule {
+                half_length,
+                radius,
+            } => Shape::Capsule {
+                half_length,
+                radius,
+            },
+            _ => return None,
+        })
+    }
+}
+
+/// A rotation as axis and angle in degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rotation {
+    /// Axis (need not be normalised).
+    pub axis: [f64; 3],
+    /// Angle in degrees.
+    pub angle: f64,
+}
+
+/// How a boundary moves.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Motion {
+    /// It does not move.
+    #[default]
+    Static,
+    /// Prescribed rigid motion at constant velocities (a rotating drum, a moving wall).
+    Animated {
+        /// Linear velocity of the object's origin (m/s).
+        #[serde(default)]
+        linear_velocity: [f64; 3],
+        /// Angular velocity (rad/s, world frame).
+        #[serde(default)]
+        angular_velocity: [f64; 3],
+    },
+}
+
+/// A boundary object (`"boundaries"` entries).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundarySpec {
+    /// Its geometry.
+    pub geometry: Geometry,
+    /// The fluid is inside the geometry (tanks).
+    #[serde(default)]
+    pub invert: bool,
+    /// Surface offset into the fluid (m).
+    #[serde(default)]
+    pub thickness: f64,
+    /// Position of the object's origin (m).
+    #[serde(default)]
+    pub translation: [f64; 3],
+    /// Orientation.
+    #[serde(default)]
+    pub rotation: Option<Rotation>,
+    /// Motion.
+    #[serde(default)]
+    pub motion: Motion,
+    /// Density-map cell size (m); default half the support radius.
+    #[serde(default)]
+    pub cell_size: Option<f64>,
+    /// Density-map integration tolerance relative to ρ0.
+    #[serde(default)]
+    pub tolerance: Option<f64>,
+}
+
+impl BoundarySpec {
+    /// The orientation as a quaternion.
+    pub fn orientation(&self) -> UnitQuaternion<f64> {
+        match self.rotation {
+            Some(r) => {
+                let axis = Vector3::from(r.axis);
+                if axis.norm() > 0.0 {
+                    UnitQuaternion::from_axis_angle(
+                        &Unit::new_normalize(axis),
+                        r.angle.to_radians(),
+                    )
+                } else {
+                    UnitQuaternion::identity()
+                }
+            }
+            None => UnitQuaternion::identity(),
+        }
+    }
+}
+
+/// Output formats of particle frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameFormat {
+    /// Legacy binary VTK polydata (ParaView), with velocity, density, pressure and id.
+    Vtk,
+    /// Binary PLY point cloud (splashsurf reads it for surface reconstruction).
+    Ply,
+}
+
+fn default_fps() -> f64 {
+    25.0
+}
+fn default_until() -> f64 {
+    2.0
+}
+fn default_formats() -> Vec<FrameFormat> {
+    vec![FrameFormat::Vtk]
+}
+
+/// Output settings (`"output"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// Frames per simulated second (0: no frames).
+    #[serde(default = "default_fps")]
+    pub fps: f64,
+    /// Simulated time to stop at (s).
+    #[serde(default = "default_until")]
+    pub until: f64,
+    /// Frame formats.
+    #[serde(default = "default_formats")]
+    pub formats: Vec<FrameFormat>,
+}
+
+impl Default for OutputSpec {
+    fn default() -> Self {
+        OutputSpec {
+            fps: default_fps(),
+            until: default_until(),
+            formats: default_formats(),
+        }
+    }
+}
+
+/// A scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// A name for outputs.
+    #[serde(default)]
+    pub name: Option<String>,
+    /// A free-form description.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// Solver settings.
+    pub solver: SolverSpec,
+    /// Fluid blocks.
+    #[serde(default)]
+    pub fluid: Vec<FluidBlock>,
+    /// Boundary objects.
+    #[serde(default)]
+    pub boundaries: Vec<BoundarySpec>,
+    /// Output settings.
+    #[serde(default)]
+    pub output: OutputSpec,
+}
+
+fn finite3(v: &[f64; 3]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+impl Scene {
+    /// Parses and validates a scene from JSON text.
+    pub fn from_json(text: &str) -> Result<Scene, SceneError> {
+        Scene::parse(text, Path::new("<string>"))
+    }
+
+    /// Reads, parses and validates a scene file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Scene, SceneError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Scene::parse(&text, path)
+    }
+
+    fn parse(text: &str, path: &Path) -> Result<Scene, SceneError> {
+        let scene: Scene = serde_json::from_str(text).map_err(|e| SceneError::Parse {
+            path: path.to_path_buf(),
+            line: e.line(),
+            column: e.column(),
+            message: e.to_string(),
+        })?;
+        scene.validate(path)?;
+        Ok(scene)
+    }
+
+    /// Checks ranges and consistency; `path` names the scene in errors.
+    pub fn validate(&self, path: &Path) -> Result<(), SceneError> {
+        let bad = |key: String, message: String| SceneError::Invalid {
+            path: path.to_path_buf(),
+            key,
+            message,
+        };
+        let s = &self.solver;
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(
+                    format!("solver.{key}"),
+                    format!("must be a positive number, is {v}"),
+                ))
+            }
+        };
+        positive("particle_radius", s.particle_radius)?;
+        positive("rest_density", s.rest_density)?;
+        positive("density_tolerance", s.density_tolerance)?;
+        positive("divergence_tolerance", s.divergence_tolerance)?;
+        positive("cfl_factor", s.cfl_factor)?;
+        positive("dt_min", s.dt_min)?;
+        positive("dt_max", s.dt_max)?;
+        if s.dt_min > s.dt_max {
+            return Err(bad(
+                "solver.dt_min".into(),
+                format!("{} is larger than dt_max = {}", s.dt_min, s.dt_max),
+            ));
+        }
+        if s.cfl_factor > 1.0 {
+            return Err(bad(
+                "solver.cfl_factor".into(),
+                format!(
+                    "{} is above 1: a step could carry particles across a boundary's band",
+                    s.cfl_factor
+                ),
+            ));
+        }
+        if !(s.viscosity.is_finite() && (0.0..=1.0).contains(&s.viscosity)) {
+            return Err(bad(
+                "solver.viscosity".into(),
+                format!("must lie in [0, 1], is {}", s.viscosity),
+            ));
+        }
+        if !finite3(&s.gravity) {
+            return Err(bad("solver.gravity".into(), "must be finite".into()));
+        }
+        if s.max_iterations == 0 {
+            return Err(bad(
+                "solver.max_iterations".into(),
+                "must be at least 1".into(),
+            ));
+        }
+        if self.fluid.is_empty() {
+            return Err(bad("fluid".into(), "the scene has no fluid block".into()));
+        }
+        for (i, b) in self.fluid.iter().enumerate() {
+            if !finite3(&b.min) || !finite3(&b.max) || !finite3(&b.velocity) {
+                return Err(bad(format!("fluid[{i}]"), "values must be finite".into()));
+            }
+            if (0..3).any(|a| b.max[a] - b.min[a] < 2.0 * s.particle_radius) {
+                return Err(bad(
+                    format!("fluid[{i}].max"),
+                    format!(
+                        "the block {:?}–{:?} is thinner than one particle (2 r_p = {}) on some axis",
+                        b.min,
+                        b.max,
+                        2.0 * s.particle_radius
+                    ),
+                ));
+            }
+        }
+        if self.boundaries.is_empty() {
+            return Err(bad(
+                "boundaries".into(),
+                "the scene has no boundary: the fluid would fall forever".into(),
+            ));
+        }
+        for (i, b) in self.boundaries.iter().enumerate() {
+            let key = |k: &str| format!("boundaries[{i}].{k}");
+            if let Some(shape) = b.geometry.shape() {
+                let ok = match shape {
+                    Shape::Box { half } => half.iter().all(|&h| h.is_finite() && h > 0.0),
+                    Shape::Sphere { radius } => radius.is_finite() && radius > 0.0,
+                    Shape::Torus { major, minor } => {
+                        minor.is_finite() && minor > 0.0 && major.is_finite() && major > minor
+                    }
+                    Shape::Capsule {
+                        half_length,
+                        radius,
+                    } => {
+                        half_length.is_finite()
+                            && half_length >= 0.0
+                            && radius.is_finite()
+                            && radius > 0.0
+                    }
+                };
+                if !ok {
+                    return Err(bad(
+                        key("geometry"),
+                        format!("the {} has non-positive or non-finite sizes", shape.name()),
+                    ));
+                }
+            }
+            if let Geometry::Mesh { weld: Some(w), .. } = b.geometry
+                && !(w.is_finite() && w >= 0.0)
+            {
+                return Err(bad(key("geometry.mesh.weld"), format!("{w} is negative")));
+            }
+            if let Geometry::Mesh { scale: Some(v), .. } = b.geometry
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(bad(
+                    key("geometry.mesh.scale"),
+                    format!("must be a positive number, is {v}"),
+                ));
+            }
+            if !finite3(&b.translation) || !b.thickness.is_finite() {
+                return Err(bad(
+                    key("translation"),
+                    "translation and thickness must be finite".into(),
+                ));
+            }
+            if let Some(r) = b.rotation
+                && (!finite3(&r.axis)
+                    || !r.angle.is_finite()
+                    || Vector3::from(r.axis).norm() == 0.0)
+            {
+                return Err(bad(
+                    key("rotation"),
+                    "the axis must be finite and non-zero, the angle finite".into(),
+                ));
+            }
+            if let Motion::Animated {
+                linear_velocity,
+                angular_velocity,
+            } = b.motion
+                && (!finite3(&linear_velocity) || !finite3(&angular_velocity))
+            {
+                return Err(bad(key("motion"), "velocities must be finite".into()));
+            }
+            for (k, v) in [("cell_size", b.cell_size), ("tolerance", b.tolerance)] {
+                if let Some(v) = v
+                    && !(v.is_finite() && v > 0.0)
+                {
+                    return Err(bad(key(k), format!("must be a positive number, is {v}")));
+                }
+            }
+        }
+        let o = &self.output;
+        if !(o.fps.is_finite() && o.fps >= 0.0) {
+            return Err(bad(
+                "output.fps".into(),
+                format!("must be ≥ 0, is {}", o.fps),
+            ));
+        }
+        if !(o.until.is_finite() && o.until > 0.0) {
+            return Err(bad(
+                "output.until".into(),
+                format!("must be positive, is {}", o.until),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The solver parameters.
+    pub fn params(&self) -> DfsphParams {
+        let s = &self.solver;
+        DfsphParams {
+            particle_radius: s.particle_radius,
+            rest_density: s.rest_density,
+            gravity: s.gravity,
+            density_tolerance: s.density_tolerance,
+            divergence_tolerance: s.divergence_tolerance,
+            max_iterations: s.max_iterations,
+            cfl_factor: s.cfl_factor,
+            dt_range: [s.dt_min, s.dt_max],
+            viscosity: s.viscosity,
+            divergence: s.divergence_solver,
+            warm_start: s.warm_start,
+            resort_interval: s.resort_interval,
+        }
+    }
+
+    /// The support radius r = 4 r_p.
+    pub fn support_radius(&self) -> f64 {
+        4.0 * self.solver.particle_radius
+    }
+
+    /// The fluid particles of every block, in block order.
+    pub fn particles(&self) -> Particles {
+        let mut all = Particles::default();
+        for b in &self.fluid {
+            let mut p = Particles::lattice(b.min, b.max, self.solver.particle_radius);
+            p.v.fill(Vector3::from(b.velocity));
+            all.append(p);
+        }
+        all
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"{
+        "solver": { "particle_radius": 0.025 },
+        "fluid": [ { "min": [0, 0, 0], "max": [0.5, 0.5, 0.5] } ],
+        "boundaries": [ { "geometry": { "box": { "half": [1, 1, 1] } }, "invert": true } ]
+    }"#;
+
+    #[test]
+    fn a_minimal_scene_gets_the_documented_defaults() {
+        let s = Scene::from_json(MINIMAL).unwrap();
+        let p = s.params();
+        assert_eq!(p.rest_density, 1000.0);
+        assert_eq!(p.dt_range, [1e-5, 5e-3]);
+        assert_eq!(s.output.fps, 25.0);
+        assert_eq!(s.particles().len(), 9 * 9 * 9);
+    }
+
+    #[test]
+    fn errors_name_the_key_and_the_place() {
+        let e = Scene::from_json(&MINIMAL.replace("\"invert\"", "\"inverted\"")).unwrap_err();
+        let m = e.to_string();
+        assert!(
+            m.contains("unknown field `inverted`") && m.contains("<string>:4:"),
+            "{m}"
+        );
+        let e = Scene::from_json(&MINIMAL.replace("0.025", "\"small\"")).unwrap_err();
+        assert!(e.to_string().contains("invalid type"), "{e}");
+        let e = Scene::from_json(&MINIMAL.replace("0.025", "-1")).unwrap_err();
+        assert!(e.to_string().contains("`solver.particle_radius`"), "{e}");
+        let e =
+            Scene::from_json(&MINIMAL.replace("[0.5, 0.5, 0.5]", "[0.01, 0.5, 0.5]")).unwrap_err();
+        assert!(e.to_string().contains("`fluid[0].max`"), "{e}");
+        let e = Scene::from_json(&MINIMAL.replace(
+            "\"box\": { \"half\": [1, 1, 1] }",
+            "\"box\": { \"half\": [1, 0, 1] }",
+        ))
+        .unwrap_err();
+        assert!(e.to_string().contains("`boundaries[0].geometry`"), "{e}");
+        let e = Scene::from_json(&MINIMAL.replace("\"invert\": true", "\"motion\": \"dynamic\""))
+            .unwrap_err();
+        assert!(e.to_string().contains("unknown variant `dynamic`"), "{e}");
+    }
+}
