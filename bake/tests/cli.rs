@@ -23,21 +23,149 @@ fn text(o: &[u8]) -> String {
     String::from_utf8_lossy(o).into_owned()
 }
 
+/// A small dense grid of the torus, the asset the container tests work on.
 fn demo(dir: &Path) -> std::path::PathBuf {
-    let out = seam_in(dir, &[], &["demo", "-o", "demo"]);
+    let out = seam_in(
+        dir,
+        &[],
+        &[
+            "bake",
+            "grid",
+            "--shape",
+            "torus",
+            "--resolution",
+            "64",
+            "-o",
+            "torus-grid.seam",
+        ],
+    );
     assert!(out.status.success(), "{}", text(&out.stderr));
-    dir.join("demo").join("torus-grid.seam")
+    dir.join("torus-grid.seam")
 }
 
 #[test]
-fn demo_bakes_and_describes_the_torus() {
+fn demo_bakes_boundaries_runs_a_dam_break_and_writes_frames() {
     let dir = tempfile::tempdir().unwrap();
-    let out = seam_in(dir.path(), &[], &["demo", "-o", "demo"]);
+    let out = seam_in(dir.path(), &[], &["demo", "-o", "demo", "--until", "0.2"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let stdout = text(&out.stdout);
-    assert!(stdout.contains("kind:     dense-grid"), "{stdout}");
-    assert!(stdout.contains("samples"), "{stdout}");
-    assert!(dir.path().join("demo/torus-grid.seam").is_file());
+    assert!(stdout.contains("boundaries[1]: baked"), "{stdout}");
+    let demo = dir.path().join("demo");
+    assert!(demo.join("torus.obj").is_file());
+    // Frames at 25 fps over 0.2 s: 0, 0.04, ..., 0.2.
+    for f in 0..=5 {
+        let frame = demo.join(format!("frames/particles_{f:04}.vtk"));
+        assert!(frame.is_file(), "{} is missing", frame.display());
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(demo.join("summary.json")).unwrap()).unwrap();
+    assert!(summary["particles"].as_u64().unwrap() > 2000, "{summary}");
+    assert!(
+        summary["min_boundary_distance"].as_f64().unwrap() > 0.0,
+        "{summary}"
+    );
+    let stats = std::fs::read_to_string(demo.join("stats.csv")).unwrap();
+    assert!(stats.starts_with(
+        "time,dt,particles,iterations_density,iterations_divergence,avg_density_error,\
+         max_density_error,avg_divergence_error,kinetic_energy,min_boundary_distance"
+    ));
+    assert_eq!(
+        stats.lines().count() as u64,
+        summary["steps"].as_u64().unwrap() + 1
+    );
+    // A second run reuses both maps.
+    let out = seam_in(dir.path(), &[], &["demo", "-o", "demo", "--until", "0.01"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_eq!(
+        text(&out.stdout).matches(": reused ").count(),
+        2,
+        "{}",
+        text(&out.stdout)
+    );
+}
+
+/// A tank and a fluid block, with `extra` spliced into the boundary object.
+fn scene_text(extra: &str) -> String {
+    format!(
+        r#"{{
+  "solver": {{ "particle_radius": 0.025, "dt_max": 0.005 }},
+  "fluid": [ {{ "min": [-0.3, -0.3, -0.3], "max": [0.0, 0.0, 0.0] }} ],
+  "boundaries": [
+    {{ "geometry": {{ "box": {{ "half": [0.5, 0.5, 0.5] }} }}, "invert": true, "cell_size": 0.1{extra} }}
+  ],
+  "output": {{ "fps": 10, "until": 0.1, "formats": ["vtk", "ply"] }}
+}}"#
+    )
+}
+
+#[test]
+fn run_simulates_a_scene_and_refuses_bad_ones_with_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        std::fs::write(dir.path().join(name), text).unwrap();
+        name.to_owned()
+    };
+    let good = write("good.json", &scene_text(""));
+    let out = seam_in(
+        dir.path(),
+        &[],
+        &["run", &good, "-o", "out", "--threads", "1"],
+    );
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let ply = dir.path().join("out/frames/particles_0001.ply");
+    let points = seam_bake::frames::read_ply_positions(&ply).unwrap();
+    assert_eq!(points.len(), 5 * 5 * 5);
+    assert!(points.iter().all(|p| p.iter().all(|v| v.abs() < 0.5)));
+    assert!(dir.path().join("out/frames/particles_0001.vtk").is_file());
+    assert!(dir.path().join("out/bodies.csv").is_file());
+    for (name, text_, expect) in [
+        (
+            "typo.json",
+            scene_text(r#", "invrt": true"#),
+            "unknown field `invrt`",
+        ),
+        (
+            "type.json",
+            scene_text(r#", "thickness": "thin""#),
+            r#"invalid type: string "thin""#,
+        ),
+        (
+            "range.json",
+            scene_text(r#", "tolerance": -1"#),
+            "`boundaries[0].tolerance`",
+        ),
+        (
+            "missing.json",
+            scene_text("").replace(
+                r#"{ "box": { "half": [0.5, 0.5, 0.5] } }"#,
+                r#"{ "mesh": { "path": "nowhere.obj" } }"#,
+            ),
+            "nowhere.obj",
+        ),
+        (
+            "outside.json",
+            scene_text("").replace(
+                r#"[-0.3, -0.3, -0.3], "max": [0.0, 0.0, 0.0]"#,
+                r#"[5.0, 5.0, 5.0], "max": [5.5, 5.5, 5.5]"#,
+            ),
+            "lies outside every boundary",
+        ),
+        (
+            "syntax.json",
+            scene_text("").replace(r#""fluid""#, "fluid"),
+            "syntax.json:3:",
+        ),
+    ] {
+        let f = write(name, &text_);
+        let out = seam_in(dir.path(), &[], &["run", &f, "-o", &format!("bad-{name}")]);
+        assert_eq!(out.status.code(), Some(2), "{name}: {}", text(&out.stderr));
+        let err = text(&out.stderr);
+        assert!(err.contains(expect), "{name}: {err}");
+        assert!(
+            !dir.path().join(format!("bad-{name}/frames")).exists(),
+            "{name}"
+        );
+    }
 }
 
 #[test]

@@ -398,6 +398,9 @@ pub struct Dfsph {
     mass: f64,
     search: NeighborSearch,
     at: Vec<BoundaryAt>,
+    /// `m ∇W_ij` for every neighbour pair, aligned with the search's flat lists: computed
+    /// once per step with the factors, read by every solver iteration.
+    grad_w: Vec<Vector3<f64>>,
     // Scratch, reused every step (no allocation in the solver loops).
     v: Vec<Vector3<f64>>,
     scalar: Vec<f64>,
@@ -428,6 +431,7 @@ impl Dfsph {
             mass: params.rest_density * 0.8 * d * d * d,
             search: NeighborSearch::default(),
             at: vec![BoundaryAt::NONE; n],
+            grad_w: Vec::new(),
             v: vec![Vector3::zeros(); n],
             scalar: vec![0.0; n],
             k: vec![0.0; n],
@@ -440,8 +444,9 @@ impl Dfsph {
             steps: 0,
         };
         let mut t = StepTimings::default();
-        s.project_out_of_boundaries(None);
+        s.v.clone_from(&s.particles.v);
         s.update_neighbors_and_factors(&mut t);
+        s.particles.v.clone_from(&s.v);
         s
     }
 
@@ -544,51 +549,53 @@ impl Dfsph {
         out
     }
 
-    /// Moves every particle with Φ < 0 to Φ = r_p/2 along ∇Φ and removes its velocity into the
-    /// boundary (from `v` when given, else from the particle velocities). Returns how many.
-    fn project_out_of_boundaries(&mut self, v: Option<&mut [Vector3<f64>]>) -> usize {
-        if self.boundaries.is_empty() {
-            return 0;
-        }
+    /// Boundary lookups at every particle; a particle with Φ < 0 is moved to Φ = r_p/2 along
+    /// ∇Φ and loses its velocity (in `self.v`) into the boundary. Returns how many moved.
+    fn lookup_and_project(&mut self) -> usize {
         let gap = 0.5 * self.params.particle_radius;
         let boundaries = &self.boundaries;
-        let vel: &mut [Vector3<f64>] = match v {
-            Some(v) => v,
-            None => &mut self.particles.v,
-        };
         self.particles
             .x
             .par_iter_mut()
-            .zip(vel.par_iter_mut())
-            .map(|(x, v)| {
+            .zip(self.v.par_iter_mut())
+            .zip(self.at.par_iter_mut())
+            .map(|((x, v), a)| {
+                *a = Dfsph::lookup(boundaries, None, x);
                 let mut moved = false;
                 // The linearisation may fall short near corners: a few passes.
                 for _ in 0..4 {
-                    let a = Dfsph::lookup(boundaries, None, x);
                     if a.phi.is_nan() || a.phi >= 0.0 {
                         break;
                     }
-                    let g = a.grad_phi;
-                    let norm = g.norm();
+                    let norm = a.grad_phi.norm();
                     if !norm.is_finite() || norm <= 1e-12 {
                         break;
                     }
-                    let n = g / norm;
+                    let n = a.grad_phi / norm;
                     *x += n * ((gap - a.phi) / norm);
                     let vn = v.dot(&n);
                     if vn < 0.0 {
                         *v -= n * vn;
                     }
                     moved = true;
+                    *a = Dfsph::lookup(boundaries, None, x);
                 }
                 usize::from(moved)
             })
             .sum()
     }
 
-    /// Neighbourhoods (with the z-order re-sort when due), boundary lookups, densities and
-    /// factors α at the current positions.
-    fn update_neighbors_and_factors(&mut self, t: &mut StepTimings) {
+    /// Boundary lookups (and projection out of boundaries), neighbourhoods (with the z-order
+    /// re-sort when due), densities and factors α at the current positions, with `self.v`
+    /// the velocities that go with them. Returns the number of projected particles.
+    fn update_neighbors_and_factors(&mut self, t: &mut StepTimings) -> usize {
+        let start = Instant::now();
+        let projected = if self.boundaries.is_empty() {
+            0
+        } else {
+            self.lookup_and_project()
+        };
+        t.factors += start.elapsed().as_secs_f64();
         let start = Instant::now();
         let search = |x: &[Vector3<f64>], r: f64| {
             let pos: Vec<[f64; 3]> = x.iter().map(|v| [v.x, v.y, v.z]).collect();
@@ -601,18 +608,37 @@ impl Dfsph {
             self.particles.permute(&order);
             let v = std::mem::take(&mut self.v);
             self.v = order.iter().map(|&i| v[i as usize]).collect();
+            let at = std::mem::take(&mut self.at);
+            self.at = order.iter().map(|&i| at[i as usize]).collect();
             self.search = search(&self.particles.x, self.kernel.radius());
         }
         t.neighborhood += start.elapsed().as_secs_f64();
         let start = Instant::now();
-        let boundaries = &self.boundaries;
-        self.particles
-            .x
-            .par_iter()
-            .zip(self.at.par_iter_mut())
-            .for_each(|(x, a)| *a = Dfsph::lookup(boundaries, None, x));
         let (w, m, s) = (&self.kernel, self.mass, &self.search);
-        let (x, at) = (&self.particles.x, &self.at);
+        let x = &self.particles.x;
+        self.grad_w.resize(s.pair_count(), Vector3::zeros());
+        // Per-pair gradients, in parallel over chunks of particles.
+        let mut rest = &mut self.grad_w[..];
+        let mut pieces = Vec::new();
+        const CHUNK: usize = 1024;
+        for c in 0..x.len().div_ceil(CHUNK) {
+            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(x.len()));
+            let len = s.range(hi - 1).end - s.range(lo).start;
+            let (head, tail) = rest.split_at_mut(len);
+            pieces.push((lo, hi, head));
+            rest = tail;
+        }
+        pieces.into_par_iter().for_each(|(lo, hi, out)| {
+            let base = s.range(lo).start;
+            for i in lo..hi {
+                let r = s.range(i);
+                for (k, &j) in s.neighbors(i).iter().enumerate() {
+                    let d = x[i] - x[j as usize];
+                    out[r.start - base + k] = d * (m * w.gradient_factor(d.norm()));
+                }
+            }
+        });
+        let (grad_w, at) = (&self.grad_w, &self.at);
         self.particles
             .density
             .par_iter_mut()
@@ -622,11 +648,9 @@ impl Dfsph {
                 let mut rho = m * w.value(0.0) + at[i].rho;
                 let mut sum = at[i].grad;
                 let mut sq = 0.0;
-                for &j in s.neighbors(i) {
-                    let r = x[i] - x[j as usize];
-                    let d = r.norm();
-                    rho += m * w.value(d);
-                    let g = r * (m * w.gradient_factor(d));
+                let r = s.range(i);
+                for (&j, g) in s.neighbors(i).iter().zip(&grad_w[r]) {
+                    rho += m * w.value((x[i] - x[j as usize]).norm());
                     sum += g;
                     sq += g.norm_squared();
                 }
@@ -635,37 +659,40 @@ impl Dfsph {
                 *alpha_i = rho / denom.max(1e-6);
             });
         t.factors += start.elapsed().as_secs_f64();
+        projected
     }
 
     /// `out_i = Σ m_j (v_i − v_j)·∇W_ij` (the fluid part of Dρ/Dt) for every particle.
     fn fluid_density_rate(&self, v: &[Vector3<f64>], out: &mut [f64]) {
-        let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
-        out.par_iter_mut().enumerate().for_each(|(i, rate)| {
-            let mut sum = 0.0;
-            for &j in s.neighbors(i) {
-                let r = x[i] - x[j as usize];
-                let g = r * (m * w.gradient_factor(r.norm()));
-                sum += (v[i] - v[j as usize]).dot(&g);
-            }
-            *rate = sum;
-        });
+        let (s, g) = (&self.search, &self.grad_w);
+        out.par_iter_mut()
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, rate)| {
+                let mut sum = 0.0;
+                for (&j, gij) in s.neighbors(i).iter().zip(&g[s.range(i)]) {
+                    sum += (v[i] - v[j as usize]).dot(gij);
+                }
+                *rate = sum;
+            });
     }
 
     /// `v_i −= Δt (Σ m_j (k_i/ρ_i + k_j/ρ_j) ∇W_ij + (k_i/ρ_i) ∇ρ_B)` for stiffness `k`.
     fn apply_stiffness(&self, k: &[f64], dt: f64, v: &mut [Vector3<f64>]) {
-        let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
+        let (s, g) = (&self.search, &self.grad_w);
         let (rho, at) = (&self.particles.density, &self.at);
-        v.par_iter_mut().enumerate().for_each(|(i, vi)| {
-            let ki = k[i] / rho[i];
-            let mut dv = at[i].grad * ki;
-            for &j in s.neighbors(i) {
-                let j = j as usize;
-                let r = x[i] - x[j];
-                let g = r * (m * w.gradient_factor(r.norm()));
-                dv += g * (ki + k[j] / rho[j]);
-            }
-            *vi -= dv * dt;
-        });
+        v.par_iter_mut()
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, vi)| {
+                let ki = k[i] / rho[i];
+                let mut dv = at[i].grad * ki;
+                for (&j, gij) in s.neighbors(i).iter().zip(&g[s.range(i)]) {
+                    let j = j as usize;
+                    dv += gij * (ki + k[j] / rho[j]);
+                }
+                *vi -= dv * dt;
+            });
     }
 
     /// The time step from the CFL condition.
@@ -839,7 +866,7 @@ impl Dfsph {
         stats.density_iterations = self.solve_density(dt);
         t.density_solver = start.elapsed().as_secs_f64();
         // 3. Advection (boundaries included), projection, neighbourhoods, densities, factors.
-        let mut v = std::mem::take(&mut self.v);
+        let v = std::mem::take(&mut self.v);
         self.particles
             .x
             .par_iter_mut()
@@ -848,10 +875,9 @@ impl Dfsph {
         for b in &mut self.boundaries {
             (b.rotation, b.translation) = b.pose_after(dt);
         }
-        stats.projected = self.project_out_of_boundaries(Some(&mut v));
         self.v = v;
         self.steps += 1;
-        self.update_neighbors_and_factors(&mut t);
+        stats.projected = self.update_neighbors_and_factors(&mut t);
         // 4. Divergence-free solver (Algorithm 6.2).
         let start = Instant::now();
         if p.divergence {

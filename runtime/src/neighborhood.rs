@@ -10,8 +10,11 @@
 //!    ([`NeighborSearch::order`]);
 //! 3. stores the occupied cells only, compactly: their keys in ascending order and where their
 //!    particles start in the sorted index list (memory ∝ particles, not ∝ domain volume);
-//! 4. builds compact neighbour lists (CSR: one offset array, one index array) in parallel,
-//!    each list in ascending index order, excluding the particle itself.
+//! 4. finds the (up to) 27 neighbour cells of every occupied cell once, through an
+//!    open-addressing hash table of the occupied keys;
+//! 5. builds compact neighbour lists (CSR: one offset array, one index array) in parallel over
+//!    chunks of particles, each list in the z-order of the candidates (deterministic, not
+//!    sorted by index), excluding the particle itself.
 //!
 //! The result does not depend on the thread count. Neighbour lists are reused by every solver
 //! iteration of a step; positions that move by less than the search's slack between searches
@@ -41,6 +44,56 @@ fn spread(v: u64) -> u64 {
 /// The z-order key of cell coordinates (each in `0..2^21`).
 pub fn morton(c: [u32; 3]) -> u64 {
     spread(u64::from(c[0])) | spread(u64::from(c[1])) << 1 | spread(u64::from(c[2])) << 2
+}
+
+/// Open-addressing hash table from occupied cell keys to their index (linear probing, load
+/// factor at most 1/2): the 27 neighbour cells of a cell are found in constant time.
+struct CellTable {
+    slots: Vec<(u64, u32)>,
+    shift: u32,
+}
+
+impl CellTable {
+    const EMPTY: u64 = u64::MAX;
+
+    fn new(keys: &[u64]) -> CellTable {
+        let bits = (2 * keys.len().max(1))
+            .next_power_of_two()
+            .trailing_zeros()
+            .max(1);
+        let mut t = CellTable {
+            slots: vec![(CellTable::EMPTY, 0); 1 << bits],
+            shift: 64 - bits,
+        };
+        let mask = t.slots.len() - 1;
+        for (i, &k) in keys.iter().enumerate() {
+            let mut h = t.hash(k);
+            while t.slots[h].0 != CellTable::EMPTY {
+                h = (h + 1) & mask;
+            }
+            t.slots[h] = (k, i as u32);
+        }
+        t
+    }
+
+    fn hash(&self, key: u64) -> usize {
+        (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> self.shift) as usize
+    }
+
+    fn get(&self, key: u64) -> Option<usize> {
+        let mask = self.slots.len() - 1;
+        let mut h = self.hash(key);
+        loop {
+            let (k, i) = self.slots[h];
+            if k == key {
+                return Some(i as usize);
+            }
+            if k == CellTable::EMPTY {
+                return None;
+            }
+            h = (h + 1) & mask;
+        }
+    }
 }
 
 /// Neighbour lists of a particle set for one radius, in compressed-row form.
@@ -96,14 +149,15 @@ impl NeighborSearch {
             .par_iter()
             .map(|p| cell_of(p).map_or(u64::MAX, |c| morton(c.map(wrap))))
             .collect();
-        // 2. Stable sort of the indices by key.
-        let mut order: Vec<u32> = (0..n as u32).collect();
-        order.par_sort_by_key(|&i| (keys[i as usize], i));
+        // 2. Sort of the indices by (key, index): unique, so the order is deterministic; the
+        //    pairs are contiguous, and nearly sorted once the solver re-sorts its particles.
+        let mut pairs: Vec<(u64, u32)> = keys.iter().copied().zip(0..n as u32).collect();
+        pairs.par_sort_unstable();
+        let order: Vec<u32> = pairs.iter().map(|&(_, i)| i).collect();
         // 3. Occupied cells: key and first position in `order`.
         let mut cell_keys = Vec::new();
         let mut cell_start = Vec::new();
-        for (pos, &i) in order.iter().enumerate() {
-            let k = keys[i as usize];
+        for (pos, &(k, _)) in pairs.iter().enumerate() {
             if k == u64::MAX {
                 break;
             }
@@ -112,23 +166,31 @@ impl NeighborSearch {
                 cell_start.push(pos as u32);
             }
         }
-        let finite_count = order
-            .iter()
-            .position(|&i| keys[i as usize] == u64::MAX)
-            .unwrap_or(n);
+        let finite_count = pairs.iter().position(|&(k, _)| k == u64::MAX).unwrap_or(n);
+        let table = CellTable::new(&cell_keys);
         cell_start.push(finite_count as u32);
         let r2 = radius * radius;
-        // 4. Neighbour lists, per occupied cell in parallel: its (up to) 27 neighbour cells are
-        //    looked up once for all of its particles; then placed in particle-index order.
-        let cell_coords = |pos: usize| cell_of(&positions[order[pos] as usize]);
-        let per_cell: Vec<Vec<(u32, Vec<u32>)>> = (0..cell_keys.len())
-            .into_par_iter()
-            .map(|ci| {
-                let (s, e) = (cell_start[ci] as usize, cell_start[ci + 1] as usize);
-                let Some(c) = cell_coords(s) else {
-                    return Vec::new();
+        // Positions in sorted order, so that the candidates of a cell are contiguous.
+        let sorted: Vec<[f64; 3]> = order[..finite_count]
+            .par_iter()
+            .map(|&i| positions[i as usize])
+            .collect();
+        // The occupied cell of every finite particle.
+        let mut cell_index = vec![u32::MAX; n];
+        for (ci, w) in cell_start.windows(2).enumerate() {
+            for &i in &order[w[0] as usize..w[1] as usize] {
+                cell_index[i as usize] = ci as u32;
+            }
+        }
+        // 4. The (up to) 27 neighbour cells of every occupied cell, as ranges of `sorted`.
+        let mut offsets_of_cell: Vec<[(u32, u32); 27]> = vec![[(0, 0); 27]; cell_keys.len()];
+        offsets_of_cell
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(ci, ranges)| {
+                let Some(c) = cell_of(&sorted[cell_start[ci] as usize]) else {
+                    return;
                 };
-                let mut ranges = [(0usize, 0usize); 27];
                 let mut seen = [u64::MAX; 27];
                 let mut m = 0;
                 for dz in -1..=1 {
@@ -146,50 +208,64 @@ impl NeighborSearch {
                             if seen[..m].contains(&key) {
                                 continue;
                             }
-                            if let Ok(k) = cell_keys.binary_search(&key) {
+                            if let Some(k) = table.get(key) {
                                 seen[m] = key;
-                                ranges[m] = (cell_start[k] as usize, cell_start[k + 1] as usize);
+                                ranges[m] = (cell_start[k], cell_start[k + 1]);
                                 m += 1;
                             }
                         }
                     }
                 }
-                order[s..e]
-                    .iter()
-                    .map(|&i| {
-                        let p = &positions[i as usize];
-                        let mut out = Vec::new();
-                        for &(a, b) in &ranges[..m] {
-                            for &j in &order[a..b] {
-                                let q = &positions[j as usize];
+            });
+        // 5. Neighbour lists in particle-index order, chunk by chunk in parallel, each chunk
+        //    into one flat buffer (no allocation per particle); the chunks are then joined.
+        const CHUNK: usize = 256;
+        let chunks: Vec<(Vec<u32>, Vec<u32>)> = (0..n.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|c| {
+                let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
+                let mut flat = Vec::with_capacity((hi - lo) * 48);
+                let mut counts = Vec::with_capacity(hi - lo);
+                for i in lo..hi {
+                    let before = flat.len();
+                    let ci = cell_index[i];
+                    if ci != u32::MAX {
+                        let p = positions[i];
+                        let ranges = &offsets_of_cell[ci as usize];
+                        let candidates: usize = ranges.iter().map(|&(a, b)| (b - a) as usize).sum();
+                        // Branch-free: write every candidate, advance over the hits only.
+                        flat.resize(before + candidates, 0);
+                        let mut len = before;
+                        for &(a, b) in ranges {
+                            for pos in a as usize..b as usize {
+                                let q = &sorted[pos];
                                 let d2 = (p[0] - q[0]).powi(2)
                                     + (p[1] - q[1]).powi(2)
                                     + (p[2] - q[2]).powi(2);
-                                if d2 < r2 && j != i {
-                                    out.push(j);
-                                }
+                                let j = order[pos];
+                                flat[len] = j;
+                                len += usize::from(d2 < r2 && j as usize != i);
                             }
                         }
-                        out.sort_unstable();
-                        (i, out)
-                    })
-                    .collect()
+                        flat.truncate(len);
+                    }
+                    counts.push((flat.len() - before) as u32);
+                }
+                (flat, counts)
             })
             .collect();
-        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n];
-        for (i, l) in per_cell.into_iter().flatten() {
-            lists[i as usize] = l;
-        }
         let mut offsets = Vec::with_capacity(n + 1);
         offsets.push(0u32);
         let mut total = 0u32;
-        for l in &lists {
-            total += l.len() as u32;
-            offsets.push(total);
+        for (_, counts) in &chunks {
+            for &k in counts {
+                total += k;
+                offsets.push(total);
+            }
         }
         let mut neighbors = Vec::with_capacity(total as usize);
-        for l in lists {
-            neighbors.extend_from_slice(&l);
+        for (flat, _) in chunks {
+            neighbors.extend_from_slice(&flat);
         }
         NeighborSearch {
             radius,
@@ -215,13 +291,27 @@ impl NeighborSearch {
         self.len() == 0
     }
 
-    /// The neighbours of particle `i` (ascending indices, `i` itself excluded); empty for an
-    /// index out of range.
+    /// The neighbours of particle `i` (in the z-order of their cells, `i` itself excluded);
+    /// empty for an index out of range.
     pub fn neighbors(&self, i: usize) -> &[u32] {
         match (self.offsets.get(i), self.offsets.get(i + 1)) {
             (Some(&s), Some(&e)) => &self.neighbors[s as usize..e as usize],
             _ => &[],
         }
+    }
+
+    /// Where the neighbours of particle `i` lie in [`NeighborSearch::flat`] (empty out of
+    /// range), for per-pair data stored alongside the lists.
+    pub fn range(&self, i: usize) -> std::ops::Range<usize> {
+        match (self.offsets.get(i), self.offsets.get(i + 1)) {
+            (Some(&s), Some(&e)) => s as usize..e as usize,
+            _ => 0..0,
+        }
+    }
+
+    /// All neighbour lists, concatenated in particle order.
+    pub fn flat(&self) -> &[u32] {
+        &self.neighbors
     }
 
     /// Total number of neighbour pairs (each pair counted from both sides).
@@ -285,11 +375,9 @@ mod tests {
             let s = NeighborSearch::new(&x, r);
             let reference = brute_force(&x, r);
             for (i, expected) in reference.iter().enumerate() {
-                assert_eq!(
-                    s.neighbors(i),
-                    expected.as_slice(),
-                    "particle {i}, seed {seed}"
-                );
+                let mut got = s.neighbors(i).to_vec();
+                got.sort_unstable();
+                assert_eq!(got, expected.as_slice(), "particle {i}, seed {seed}");
             }
             assert!(s.pair_count() > 0);
         }

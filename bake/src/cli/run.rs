@@ -120,7 +120,6 @@ pub(crate) fn run_scene(
     quiet: bool,
 ) -> CliResult<RunSummary> {
     let frames_dir = output.join("frames");
-    std::fs::create_dir_all(&frames_dir).map_err(io_failure(&frames_dir))?;
     let baking = bar(quiet, 1000, "{elapsed_precise} [{bar:30}] {msg}");
     let mut progress = |stage: &str, f: f64| {
         baking.set_position((f.clamp(0.0, 1.0) * 1000.0) as u64);
@@ -129,6 +128,8 @@ pub(crate) fn run_scene(
     let mut sim =
         Simulation::new(scene, scene_dir, cache, &mut progress).map_err(Failure::input)?;
     baking.finish_and_clear();
+    // Only now, with a scene that can run: no output directory for a refused scene.
+    std::fs::create_dir_all(&frames_dir).map_err(io_failure(&frames_dir))?;
     let say = |s: String| {
         if !quiet {
             println!("{s}");
