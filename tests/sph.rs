@@ -164,3 +164,44 @@ fn particles_placed_inside_a_wall_are_pushed_out_and_runs_do_not_depend_on_threa
     assert_eq!(a.particles.v, b.particles.v);
     assert_eq!(a.particles.id, b.particles.id);
 }
+
+/// `max |x − c| / rms |x − c|` over the particles: √3 for a solid cube (1.57 for this 10³
+/// lattice), √(5/3) ≈ 1.29 for a solid ball.
+fn corner_ratio(x: &[Vector3<f64>]) -> f64 {
+    let c = x.iter().sum::<Vector3<f64>>() / x.len() as f64;
+    let max = x.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+    let rms = (x.iter().map(|p| (p - c).norm_squared()).sum::<f64>() / x.len() as f64).sqrt();
+    max / rms
+}
+
+#[test]
+fn surface_tension_rounds_a_weightless_cube() {
+    let pr = 0.01;
+    let run = |gamma: f64| {
+        let fluid = Particles::block([0.0; 3], [0.2; 3], pr);
+        let params = DfsphParams {
+            particle_radius: pr,
+            gravity: [0.0; 3],
+            surface_tension: gamma,
+            viscosity: 0.05,
+            ..DfsphParams::default()
+        };
+        let mut sim = Dfsph::new(params, fluid, vec![]);
+        let start = corner_ratio(&sim.particles.x);
+        while sim.time() < 0.4 {
+            sim.step();
+        }
+        (start, corner_ratio(&sim.particles.x))
+    };
+    let (cube, without) = run(0.0);
+    let (_, with) = run(2.0);
+    println!(
+        "corner ratio: cube {cube:.3}, after 0.4 s without tension {without:.3}, with {with:.3}"
+    );
+    assert!(cube > 1.5, "{cube}");
+    assert!(
+        without > 0.98 * cube,
+        "without surface tension the cube keeps its corners: {without}"
+    );
+    assert!(with < 1.35, "surface tension pulls the corners in: {with}");
+}

@@ -139,6 +139,9 @@ pub struct SolverSpec {
     /// Re-sort particles along the z-order curve every this many steps (0: never).
     #[serde(default = "default_resort")]
     pub resort_interval: usize,
+    /// Surface tension coefficient γ of Akinci et al. 2013 (0: off).
+    #[serde(default)]
+    pub surface_tension: f64,
 }
 
 /// A block of fluid particles on a cubic lattice of spacing 2 r_p (`"fluid"` entries), filled
@@ -448,6 +451,12 @@ impl Scene {
                 format!("must lie in [0, 1], is {}", s.viscosity),
             ));
         }
+        if !(s.surface_tension.is_finite() && s.surface_tension >= 0.0) {
+            return Err(bad(
+                "solver.surface_tension".into(),
+                format!("must be ≥ 0, is {}", s.surface_tension),
+            ));
+        }
         if !finite3(&s.gravity) {
             return Err(bad("solver.gravity".into(), "must be finite".into()));
         }
@@ -585,6 +594,7 @@ impl Scene {
             divergence: s.divergence_solver,
             warm_start: s.warm_start,
             resort_interval: s.resort_interval,
+            surface_tension: s.surface_tension,
         }
     }
 

@@ -292,6 +292,8 @@ pub struct DfsphParams {
     pub warm_start: bool,
     /// Re-sort the particle arrays along the z-order curve every this many steps (0: never).
     pub resort_interval: usize,
+    /// Surface tension coefficient γ of Akinci et al. 2013 (cohesion and curvature; 0: off).
+    pub surface_tension: f64,
 }
 
 impl Default for DfsphParams {
@@ -309,6 +311,7 @@ impl Default for DfsphParams {
             divergence: true,
             warm_start: true,
             resort_interval: 100,
+            surface_tension: 0.0,
         }
     }
 }
@@ -364,6 +367,37 @@ pub struct StepStats {
     pub timings: StepTimings,
 }
 
+/// The cohesion spline `C` of Akinci et al. 2013 for support radius `h`.
+#[derive(Debug, Clone, Copy)]
+struct Cohesion {
+    h: f64,
+    sigma: f64,
+    offset: f64,
+}
+
+impl Cohesion {
+    fn new(h: f64) -> Cohesion {
+        Cohesion {
+            h,
+            sigma: 32.0 / (std::f64::consts::PI * h.powi(9)),
+            offset: h.powi(6) / 64.0,
+        }
+    }
+
+    /// `C(r)`: attraction in `(h/2, h]`, repulsion near 0.
+    fn value(&self, r: f64) -> f64 {
+        if r > self.h || r <= 0.0 {
+            return 0.0;
+        }
+        let c = (self.h - r).powi(3) * r.powi(3);
+        if 2.0 * r > self.h {
+            self.sigma * c
+        } else {
+            self.sigma * (2.0 * c - self.offset)
+        }
+    }
+}
+
 /// Per-particle boundary lookups, summed over the boundaries.
 #[derive(Debug, Clone, Copy)]
 struct BoundaryAt {
@@ -401,6 +435,8 @@ pub struct Dfsph {
     /// `m ∇W_ij` for every neighbour pair, aligned with the search's flat lists: computed
     /// once per step with the factors, read by every solver iteration.
     grad_w: Vec<Vector3<f64>>,
+    /// `W_ij` for every neighbour pair (for XSPH).
+    w_pair: Vec<f64>,
     // Scratch, reused every step (no allocation in the solver loops).
     v: Vec<Vector3<f64>>,
     scalar: Vec<f64>,
@@ -432,6 +468,7 @@ impl Dfsph {
             search: NeighborSearch::default(),
             at: vec![BoundaryAt::NONE; n],
             grad_w: Vec::new(),
+            w_pair: Vec::new(),
             v: vec![Vector3::zeros(); n],
             scalar: vec![0.0; n],
             k: vec![0.0; n],
@@ -615,48 +652,53 @@ impl Dfsph {
         t.neighborhood += start.elapsed().as_secs_f64();
         let start = Instant::now();
         let (w, m, s) = (&self.kernel, self.mass, &self.search);
-        let x = &self.particles.x;
-        self.grad_w.resize(s.pair_count(), Vector3::zeros());
-        // Per-pair gradients, in parallel over chunks of particles.
-        let mut rest = &mut self.grad_w[..];
+        let (x, at) = (&self.particles.x, &self.at);
+        let pairs = s.pair_count();
+        self.grad_w.resize(pairs, Vector3::zeros());
+        self.w_pair.resize(pairs, 0.0);
+        // One pass over the pairs, in parallel over chunks of particles: per-pair kernel values
+        // and gradients (kept for the solvers and XSPH), densities and factors.
+        let mut grads = &mut self.grad_w[..];
+        let mut values = &mut self.w_pair[..];
+        let mut dens = &mut self.particles.density[..];
+        let mut alphas = &mut self.particles.alpha[..];
         let mut pieces = Vec::new();
-        const CHUNK: usize = 1024;
+        const CHUNK: usize = 512;
         for c in 0..x.len().div_ceil(CHUNK) {
             let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(x.len()));
             let len = s.range(hi - 1).end - s.range(lo).start;
-            let (head, tail) = rest.split_at_mut(len);
-            pieces.push((lo, hi, head));
-            rest = tail;
+            let (g, g_rest) = std::mem::take(&mut grads).split_at_mut(len);
+            let (v, v_rest) = std::mem::take(&mut values).split_at_mut(len);
+            let (d, d_rest) = std::mem::take(&mut dens).split_at_mut(hi - lo);
+            let (a, a_rest) = std::mem::take(&mut alphas).split_at_mut(hi - lo);
+            pieces.push((lo, g, v, d, a));
+            (grads, values, dens, alphas) = (g_rest, v_rest, d_rest, a_rest);
         }
-        pieces.into_par_iter().for_each(|(lo, hi, out)| {
-            let base = s.range(lo).start;
-            for i in lo..hi {
-                let r = s.range(i);
-                for (k, &j) in s.neighbors(i).iter().enumerate() {
-                    let d = x[i] - x[j as usize];
-                    out[r.start - base + k] = d * (m * w.gradient_factor(d.norm()));
+        pieces
+            .into_par_iter()
+            .for_each(|(lo, g_out, w_out, d_out, a_out)| {
+                let base = s.range(lo).start;
+                for (k, (rho_i, alpha_i)) in d_out.iter_mut().zip(a_out.iter_mut()).enumerate() {
+                    let i = lo + k;
+                    let r = s.range(i);
+                    let mut rho = m * w.value(0.0) + at[i].rho;
+                    let mut sum = at[i].grad;
+                    let mut sq = 0.0;
+                    for (q, &j) in s.neighbors(i).iter().enumerate() {
+                        let d = x[i] - x[j as usize];
+                        let dist = d.norm();
+                        let wij = w.value(dist);
+                        let g = d * (m * w.gradient_factor(dist));
+                        g_out[r.start - base + q] = g;
+                        w_out[r.start - base + q] = wij;
+                        rho += m * wij;
+                        sum += g;
+                        sq += g.norm_squared();
+                    }
+                    let denom = sum.norm_squared() + sq;
+                    *rho_i = rho;
+                    *alpha_i = rho / denom.max(1e-6);
                 }
-            }
-        });
-        let (grad_w, at) = (&self.grad_w, &self.at);
-        self.particles
-            .density
-            .par_iter_mut()
-            .zip(self.particles.alpha.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (rho_i, alpha_i))| {
-                let mut rho = m * w.value(0.0) + at[i].rho;
-                let mut sum = at[i].grad;
-                let mut sq = 0.0;
-                let r = s.range(i);
-                for (&j, g) in s.neighbors(i).iter().zip(&grad_w[r]) {
-                    rho += m * w.value((x[i] - x[j as usize]).norm());
-                    sum += g;
-                    sq += g.norm_squared();
-                }
-                let denom = sum.norm_squared() + sq;
-                *rho_i = rho;
-                *alpha_i = rho / denom.max(1e-6);
             });
         t.factors += start.elapsed().as_secs_f64();
         projected
@@ -712,21 +754,61 @@ impl Dfsph {
         dt.clamp(p.dt_range[0], p.dt_range[1])
     }
 
-    /// Predicted velocities `v* = v + Δt (g + XSPH)` into `self.v`.
+    /// Predicted velocities `v* = v + Δt (g + XSPH + surface tension)` into `self.v`.
+    ///
+    /// Surface tension (Akinci et al. 2013), when γ > 0: with normals
+    /// `n_i = r Σ_j (m_j/ρ_j) ∇W_ij` and `K_ij = 2ρ0/(ρ_i + ρ_j)`,
+    /// `a_i = −γ Σ_j K_ij (m_j C(|x_ij|) x_ij/|x_ij| + n_i − n_j)` with their cohesion spline `C`.
     fn non_pressure(&mut self, dt: f64) {
         let gravity = Vector3::from(self.params.gravity);
         let visc = self.params.viscosity;
-        let (w, m, s, x) = (&self.kernel, self.mass, &self.search, &self.particles.x);
-        let (vel, rho) = (&self.particles.v, &self.particles.density);
-        self.v.par_iter_mut().enumerate().for_each(|(i, out)| {
-            let mut xsph = Vector3::zeros();
-            for &j in s.neighbors(i) {
-                let j = j as usize;
-                let d = (x[i] - x[j]).norm();
-                xsph += (vel[j] - vel[i]) * (m / rho[j] * w.value(d));
-            }
-            *out = vel[i] + xsph * visc + gravity * dt;
-        });
+        let gamma = self.params.surface_tension;
+        let (m, s, wp, gw) = (self.mass, &self.search, &self.w_pair, &self.grad_w);
+        let (x, vel, rho) = (
+            &self.particles.x,
+            &self.particles.v,
+            &self.particles.density,
+        );
+        let h = self.kernel.radius();
+        let rho0 = self.params.rest_density;
+        let normals: Vec<Vector3<f64>> = if gamma > 0.0 {
+            (0..x.len())
+                .into_par_iter()
+                .map(|i| {
+                    let mut n = Vector3::zeros();
+                    for (&j, g) in s.neighbors(i).iter().zip(&gw[s.range(i)]) {
+                        n += g * (h / rho[j as usize]);
+                    }
+                    n
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let cohesion = Cohesion::new(h);
+        self.v
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, out)| {
+                let mut xsph = Vector3::zeros();
+                let mut st = Vector3::zeros();
+                for (&j, wij) in s.neighbors(i).iter().zip(&wp[s.range(i)]) {
+                    let j = j as usize;
+                    xsph += (vel[j] - vel[i]) * (m / rho[j] * wij);
+                    if gamma > 0.0 {
+                        let d = x[i] - x[j];
+                        let dist = d.norm();
+                        let k = 2.0 * rho0 / (rho[i] + rho[j]);
+                        let mut f = normals[i] - normals[j];
+                        if dist > 1e-12 * h {
+                            f += d * (m * cohesion.value(dist) / dist);
+                        }
+                        st -= f * (gamma * k);
+                    }
+                }
+                *out = vel[i] + (xsph * visc) + (gravity + st) * dt;
+            });
     }
 
     /// The constant-density solver (Algorithm 6.3) on `self.v`; returns the iterations.
