@@ -367,6 +367,12 @@ pub struct StepStats {
     pub timings: StepTimings,
 }
 
+/// A stored single-precision vector as a double-precision one.
+#[inline]
+fn widen(g: &[f32; 3]) -> Vector3<f64> {
+    Vector3::new(f64::from(g[0]), f64::from(g[1]), f64::from(g[2]))
+}
+
 /// The cohesion spline `C` of Akinci et al. 2013 for support radius `h`.
 #[derive(Debug, Clone, Copy)]
 struct Cohesion {
@@ -433,10 +439,12 @@ pub struct Dfsph {
     search: NeighborSearch,
     at: Vec<BoundaryAt>,
     /// `m ∇W_ij` for every neighbour pair, aligned with the search's flat lists: computed
-    /// once per step with the factors, read by every solver iteration.
-    grad_w: Vec<Vector3<f64>>,
-    /// `W_ij` for every neighbour pair (for XSPH).
-    w_pair: Vec<f64>,
+    /// once per step with the factors, read by every solver iteration. Stored in single
+    /// precision (relative error 6e-8, far below the solver tolerances): the solver passes are
+    /// bound by memory bandwidth, and this halves what they stream.
+    grad_w: Vec<[f32; 3]>,
+    /// `W_ij` for every neighbour pair (for XSPH), single precision.
+    w_pair: Vec<f32>,
     // Scratch, reused every step (no allocation in the solver loops).
     v: Vec<Vector3<f64>>,
     scalar: Vec<f64>,
@@ -654,7 +662,7 @@ impl Dfsph {
         let (w, m, s) = (&self.kernel, self.mass, &self.search);
         let (x, at) = (&self.particles.x, &self.at);
         let pairs = s.pair_count();
-        self.grad_w.resize(pairs, Vector3::zeros());
+        self.grad_w.resize(pairs, [0.0; 3]);
         self.w_pair.resize(pairs, 0.0);
         // One pass over the pairs, in parallel over chunks of particles: per-pair kernel values
         // and gradients (kept for the solvers and XSPH), densities and factors.
@@ -689,8 +697,8 @@ impl Dfsph {
                         let dist = d.norm();
                         let wij = w.value(dist);
                         let g = d * (m * w.gradient_factor(dist));
-                        g_out[r.start - base + q] = g;
-                        w_out[r.start - base + q] = wij;
+                        g_out[r.start - base + q] = [g.x as f32, g.y as f32, g.z as f32];
+                        w_out[r.start - base + q] = wij as f32;
                         rho += m * wij;
                         sum += g;
                         sq += g.norm_squared();
@@ -713,7 +721,7 @@ impl Dfsph {
             .for_each(|(i, rate)| {
                 let mut sum = 0.0;
                 for (&j, gij) in s.neighbors(i).iter().zip(&g[s.range(i)]) {
-                    sum += (v[i] - v[j as usize]).dot(gij);
+                    sum += (v[i] - v[j as usize]).dot(&widen(gij));
                 }
                 *rate = sum;
             });
@@ -731,7 +739,7 @@ impl Dfsph {
                 let mut dv = at[i].grad * ki;
                 for (&j, gij) in s.neighbors(i).iter().zip(&g[s.range(i)]) {
                     let j = j as usize;
-                    dv += gij * (ki + k[j] / rho[j]);
+                    dv += widen(gij) * (ki + k[j] / rho[j]);
                 }
                 *vi -= dv * dt;
             });
@@ -777,7 +785,7 @@ impl Dfsph {
                 .map(|i| {
                     let mut n = Vector3::zeros();
                     for (&j, g) in s.neighbors(i).iter().zip(&gw[s.range(i)]) {
-                        n += g * (h / rho[j as usize]);
+                        n += widen(g) * (h / rho[j as usize]);
                     }
                     n
                 })
@@ -795,7 +803,7 @@ impl Dfsph {
                 let mut st = Vector3::zeros();
                 for (&j, wij) in s.neighbors(i).iter().zip(&wp[s.range(i)]) {
                     let j = j as usize;
-                    xsph += (vel[j] - vel[i]) * (m / rho[j] * wij);
+                    xsph += (vel[j] - vel[i]) * (m / rho[j] * f64::from(*wij));
                     if gamma > 0.0 {
                         let d = x[i] - x[j];
                         let dist = d.norm();
