@@ -426,6 +426,20 @@ impl BoundaryAt {
     };
 }
 
+/// The buffers a pressure solve works in (taken from the solver for the solve and put back, so
+/// that no solver iteration allocates).
+#[derive(Default)]
+struct Work {
+    /// Velocities being corrected.
+    v: Vec<Vector3<f64>>,
+    /// Per-particle error (density or divergence).
+    rate: Vec<f64>,
+    /// Stiffness of the current iteration.
+    k: Vec<f64>,
+    /// Stiffness summed over the iterations (warm start included).
+    k_sum: Vec<f64>,
+}
+
 /// The DFSPH solver state.
 pub struct Dfsph {
     /// Parameters.
@@ -445,11 +459,9 @@ pub struct Dfsph {
     grad_w: Vec<[f32; 3]>,
     /// `W_ij` for every neighbour pair (for XSPH), single precision.
     w_pair: Vec<f32>,
-    // Scratch, reused every step (no allocation in the solver loops).
+    /// Predicted velocities (between the solvers) and the solver buffers.
     v: Vec<Vector3<f64>>,
-    scalar: Vec<f64>,
-    k: Vec<f64>,
-    k_sum: Vec<f64>,
+    work: Work,
     time: f64,
     last_dt: f64,
     steps: usize,
@@ -478,9 +490,12 @@ impl Dfsph {
             grad_w: Vec::new(),
             w_pair: Vec::new(),
             v: vec![Vector3::zeros(); n],
-            scalar: vec![0.0; n],
-            k: vec![0.0; n],
-            k_sum: vec![0.0; n],
+            work: Work {
+                v: Vec::new(),
+                rate: vec![0.0; n],
+                k: vec![0.0; n],
+                k_sum: vec![0.0; n],
+            },
             params,
             particles,
             boundaries,
@@ -819,34 +834,59 @@ impl Dfsph {
             });
     }
 
+    /// Takes the solver buffers, with `self.v` as the velocities to correct and `k_sum` set to
+    /// the warm start `warm · scale` (applied to the velocities when warm starts are on).
+    fn begin_solve(&mut self, warm: &[f64], scale: f64, dt: f64) -> Work {
+        let mut w = std::mem::take(&mut self.work);
+        w.v = std::mem::take(&mut self.v);
+        w.k_sum.fill(0.0);
+        if self.params.warm_start {
+            for (ks, kp) in w.k_sum.iter_mut().zip(warm) {
+                *ks = kp * scale;
+            }
+            self.apply_stiffness(&w.k_sum, dt, &mut w.v);
+        }
+        w
+    }
+
+    /// One Jacobi update of a solve: `k_i = rate_i · factor · α_i`, applied to the velocities
+    /// and summed.
+    fn pressure_iteration(&self, w: &mut Work, factor: f64, dt: f64) {
+        let (alpha, rate) = (&self.particles.alpha, &w.rate);
+        w.k.par_iter_mut()
+            .enumerate()
+            .for_each(|(i, ki)| *ki = rate[i] * factor * alpha[i]);
+        self.apply_stiffness(&w.k, dt, &mut w.v);
+        for (s, ki) in w.k_sum.iter_mut().zip(&w.k) {
+            *s += ki;
+        }
+    }
+
+    /// Puts the buffers back, with `spare` (the consumed warm start) as the next `k_sum`
+    /// buffer; returns the summed stiffness (the next warm start).
+    fn end_solve(&mut self, mut w: Work, spare: Vec<f64>) -> Vec<f64> {
+        self.v = std::mem::take(&mut w.v);
+        let k_sum = std::mem::replace(&mut w.k_sum, spare);
+        self.work = w;
+        k_sum
+    }
+
     /// The constant-density solver (Algorithm 6.3) on `self.v`; returns the iterations.
     fn solve_density(&mut self, dt: f64) -> usize {
         let n = self.particles.len();
         let p = self.params;
         let rho0 = p.rest_density;
-        let mut v = std::mem::take(&mut self.v);
-        let mut rate = std::mem::take(&mut self.scalar);
-        let mut k = std::mem::take(&mut self.k);
-        let mut k_sum = std::mem::take(&mut self.k_sum);
-        k_sum.fill(0.0);
-        if p.warm_start {
-            // κ scales with 1/Δt²: rescale the last step's stiffness to this step.
-            let s = 0.5 * (self.last_dt / dt).powi(2);
-            for (ks, kp) in k_sum.iter_mut().zip(&self.particles.kappa) {
-                *ks = kp * s;
-            }
-            self.apply_stiffness(&k_sum, dt, &mut v);
-        }
+        // κ scales with 1/Δt²: the last step's stiffness rescaled to this step.
+        let warm = std::mem::take(&mut self.particles.kappa);
+        let mut w = self.begin_solve(&warm, 0.5 * (self.last_dt / dt).powi(2), dt);
         let poses: Vec<_> = self.boundaries.iter().map(|b| b.pose_after(dt)).collect();
-        let inv_dt2 = 1.0 / (dt * dt);
         let mut iter = 0;
         loop {
-            self.fluid_density_rate(&v, &mut rate);
+            self.fluid_density_rate(&w.v, &mut w.rate);
             // rate ← predicted density error ρ*/ρ0 − 1 ≥ 0.
             let (x, at, dens) = (&self.particles.x, &self.at, &self.particles.density);
-            let boundaries = &self.boundaries;
-            let poses = &poses[..];
-            rate.par_iter_mut().enumerate().for_each(|(i, r)| {
+            let (boundaries, poses, v) = (&self.boundaries, &poses[..], &w.v);
+            w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
                 let rho_f = dens[i] - at[i].rho;
                 let xp = x[i] + v[i] * dt;
                 let rho_b: f64 = boundaries
@@ -859,25 +899,14 @@ impl Dfsph {
                     .sum();
                 *r = ((rho_f + dt * *r + rho_b) / rho0 - 1.0).max(0.0);
             });
-            let avg = rate.iter().sum::<f64>() / n as f64;
+            let avg = w.rate.iter().sum::<f64>() / n as f64;
             iter += 1;
             if (avg <= p.density_tolerance && iter > 2) || iter > p.max_iterations {
                 break;
             }
-            let alpha = &self.particles.alpha;
-            k.par_iter_mut()
-                .enumerate()
-                .for_each(|(i, ki)| *ki = rate[i] * rho0 * inv_dt2 * alpha[i]);
-            self.apply_stiffness(&k, dt, &mut v);
-            for (s, ki) in k_sum.iter_mut().zip(&k) {
-                *s += ki;
-            }
+            self.pressure_iteration(&mut w, rho0 / (dt * dt), dt);
         }
-        self.particles.kappa.copy_from_slice(&k_sum);
-        self.v = v;
-        self.scalar = rate;
-        self.k = k;
-        self.k_sum = k_sum;
+        self.particles.kappa = self.end_solve(w, warm);
         iter - 1
     }
 
@@ -887,24 +916,14 @@ impl Dfsph {
         let n = self.particles.len();
         let p = self.params;
         let rho0 = p.rest_density;
-        let mut v = std::mem::take(&mut self.v);
-        let mut rate = std::mem::take(&mut self.scalar);
-        let mut k = std::mem::take(&mut self.k);
-        let mut k_sum = std::mem::take(&mut self.k_sum);
-        k_sum.fill(0.0);
-        if p.warm_start {
-            let s = 0.5 * self.last_dt / dt;
-            for (ks, kp) in k_sum.iter_mut().zip(&self.particles.kappa_v) {
-                *ks = kp * s;
-            }
-            self.apply_stiffness(&k_sum, dt, &mut v);
-        }
+        let warm = std::mem::take(&mut self.particles.kappa_v);
+        let mut w = self.begin_solve(&warm, 0.5 * self.last_dt / dt, dt);
         let mut iter = 0;
         let mut avg;
         loop {
-            self.fluid_density_rate(&v, &mut rate);
-            let (at, s) = (&self.at, &self.search);
-            rate.par_iter_mut().enumerate().for_each(|(i, r)| {
+            self.fluid_density_rate(&w.v, &mut w.rate);
+            let (at, s, v) = (&self.at, &self.search, &w.v);
+            w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
                 let total = *r + v[i].dot(&at[i].grad) - at[i].rate;
                 // Only compression is corrected, and not at sparse free surfaces.
                 *r = if s.neighbors(i).len() < 20 {
@@ -913,25 +932,14 @@ impl Dfsph {
                     total.max(0.0)
                 };
             });
-            avg = rate.iter().sum::<f64>() / n as f64 * dt / rho0;
+            avg = w.rate.iter().sum::<f64>() / n as f64 * dt / rho0;
             iter += 1;
             if (avg <= p.divergence_tolerance && iter > 1) || iter > p.max_iterations {
                 break;
             }
-            let alpha = &self.particles.alpha;
-            k.par_iter_mut()
-                .enumerate()
-                .for_each(|(i, ki)| *ki = rate[i] / dt * alpha[i]);
-            self.apply_stiffness(&k, dt, &mut v);
-            for (s, ki) in k_sum.iter_mut().zip(&k) {
-                *s += ki;
-            }
+            self.pressure_iteration(&mut w, 1.0 / dt, dt);
         }
-        self.particles.kappa_v.copy_from_slice(&k_sum);
-        self.v = v;
-        self.scalar = rate;
-        self.k = k;
-        self.k_sum = k_sum;
+        self.particles.kappa_v = self.end_solve(w, warm);
         (iter - 1, avg)
     }
 
