@@ -205,3 +205,47 @@ fn surface_tension_rounds_a_weightless_cube() {
     );
     assert!(with < 1.35, "surface tension pulls the corners in: {with}");
 }
+
+#[test]
+fn an_animated_tank_carries_its_fluid_and_keeps_it_inside() {
+    let pr = 0.025;
+    let r = 4.0 * pr;
+    let map = tank_map([0.3, 0.3, 0.3], r);
+    // Galilean invariance: in a tank rising at constant speed the fluid (starting with the
+    // tank's velocity) must do what it does in a static tank, shifted by the tank's motion.
+    let run = |lift: f64| {
+        let mut fluid = Particles::block([-0.2, -0.25, -0.2], [0.2, -0.05, 0.2], pr);
+        fluid.v.fill(Vector3::new(0.0, lift, 0.0));
+        let params = DfsphParams {
+            particle_radius: pr,
+            viscosity: 0.05,
+            ..DfsphParams::default()
+        };
+        let mut tank = Boundary::fixed(map.clone());
+        tank.linear_velocity = Vector3::new(0.0, lift, 0.0);
+        let mut sim = Dfsph::new(params, fluid, vec![tank]);
+        let mean_y =
+            |s: &Dfsph| s.particles.x.iter().map(|x| x.y).sum::<f64>() / s.particles.len() as f64;
+        let y0 = mean_y(&sim);
+        while sim.time() < 0.6 {
+            let s = sim.step();
+            assert!(
+                s.min_boundary_distance > 0.0,
+                "a particle left the tank (lift {lift}): {s:?}"
+            );
+        }
+        let c = sim.boundaries[0].translation.y;
+        assert!(
+            (c - lift * sim.time()).abs() < 1e-9,
+            "the tank moved by v·t"
+        );
+        (mean_y(&sim) - y0, c)
+    };
+    let (fall, _) = run(0.0);
+    let (moved, rise) = run(0.4);
+    let carried = (moved - fall) / rise;
+    println!(
+        "static tank: fluid mean moved {fall:.4} m; rising tank: {moved:.4} m while it rose {rise:.4} m (ratio {carried:.3})"
+    );
+    assert!((carried - 1.0).abs() < 0.05, "carried ratio {carried}");
+}
