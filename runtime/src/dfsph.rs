@@ -94,15 +94,17 @@ impl Particles {
     pub fn block(min: [f64; 3], max: [f64; 3], radius: f64) -> Particles {
         let d = 2.0 * radius;
         let n = [0, 1, 2].map(|a| (((max[a] - min[a]) / d + 1e-9).floor() as usize).max(1));
+        Particles::grid(min, n, d, 0.5)
+    }
+
+    /// `n[0] × n[1] × n[2]` particles at rest at `min + (i + offset) · d`, x fastest.
+    fn grid(min: [f64; 3], n: [usize; 3], d: f64, offset: f64) -> Particles {
         let mut x = Vec::with_capacity(n[0] * n[1] * n[2]);
         for k in 0..n[2] {
             for j in 0..n[1] {
                 for i in 0..n[0] {
-                    x.push(Vector3::new(
-                        min[0] + (i as f64 + 0.5) * d,
-                        min[1] + (j as f64 + 0.5) * d,
-                        min[2] + (k as f64 + 0.5) * d,
-                    ));
+                    let at = |a: usize, c: usize| min[a] + (c as f64 + offset) * d;
+                    x.push(Vector3::new(at(0, i), at(1, j), at(2, k)));
                 }
             }
         }
@@ -125,19 +127,7 @@ impl Particles {
                 .saturating_sub(1)
                 .max(1)
         });
-        let mut x = Vec::with_capacity(n[0] * n[1] * n[2]);
-        for k in 0..n[2] {
-            for j in 0..n[1] {
-                for i in 0..n[0] {
-                    x.push(Vector3::new(
-                        min[0] + (i + 1) as f64 * d,
-                        min[1] + (j + 1) as f64 * d,
-                        min[2] + (k + 1) as f64 * d,
-                    ));
-                }
-            }
-        }
-        Particles::at(x)
+        Particles::grid(min, n, d, 1.0)
     }
 
     /// Particles at rest at `x`.

@@ -144,14 +144,17 @@ impl NeighborSearch {
             finite(p).then(|| [0, 1, 2].map(|a| ((p[a] - min[a]) * inv).floor() as i64))
         };
         let wrap = |c: i64| c.rem_euclid(AXIS_CELLS) as u32;
-        // 1. Keys (non-finite particles sort last with key u64::MAX).
-        let keys: Vec<u64> = positions
+        // 1. (key, index) pairs; non-finite particles sort last with key u64::MAX.
+        let mut pairs: Vec<(u64, u32)> = positions
             .par_iter()
-            .map(|p| cell_of(p).map_or(u64::MAX, |c| morton(c.map(wrap))))
+            .enumerate()
+            .map(|(i, p)| {
+                let key = cell_of(p).map_or(u64::MAX, |c| morton(c.map(wrap)));
+                (key, i as u32)
+            })
             .collect();
-        // 2. Sort of the indices by (key, index): unique, so the order is deterministic; the
-        //    pairs are contiguous, and nearly sorted once the solver re-sorts its particles.
-        let mut pairs: Vec<(u64, u32)> = keys.iter().copied().zip(0..n as u32).collect();
+        // 2. Sort by (key, index): unique, so the order is deterministic; the pairs are
+        //    contiguous, and nearly sorted once the solver re-sorts its particles.
         pairs.par_sort_unstable();
         let order: Vec<u32> = pairs.iter().map(|&(_, i)| i).collect();
         // 3. Occupied cells: key and first position in `order`.
