@@ -28,7 +28,7 @@ fn dam_break_29k() -> Simulation {
     let mut sim = Simulation::new(&scene, &dir, &cache, &mut |_, _| {}).expect("scene");
     // Into the flow: the column has collapsed and runs along the floor.
     while sim.solver.time() < 0.3 {
-        sim.solver.step();
+        sim.step();
     }
     sim
 }
@@ -47,7 +47,7 @@ fn step(c: &mut Criterion) {
             let mut p = parts.borrow_mut();
             let start = std::time::Instant::now();
             for _ in 0..iters {
-                let s = sim.solver.step();
+                let s = sim.step();
                 let t = s.timings;
                 p.0.neighborhood += t.neighborhood;
                 p.0.factors += t.factors;

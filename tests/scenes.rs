@@ -24,7 +24,7 @@ fn run(name: &str, until: f64, cache: &Path) -> usize {
     let n = sim.solver.particles.len();
     let (mut steps, mut min_phi) = (0, f64::INFINITY);
     while sim.solver.time() < until {
-        let s = sim.solver.step();
+        let s = sim.step();
         steps += 1;
         min_phi = min_phi.min(s.min_boundary_distance);
         assert!(

@@ -145,14 +145,14 @@ pub fn read_ply_positions(path: &Path) -> io::Result<Vec<[f32; 3]>> {
 /// The header of `stats.csv`: one row per step.
 pub const STATS_HEADER: &str = "time,dt,particles,iterations_density,iterations_divergence,\
 avg_density_error,max_density_error,avg_divergence_error,kinetic_energy,min_boundary_distance,\
-projected,seconds_neighborhood,seconds_factors,seconds_non_pressure,seconds_density_solver,\
-seconds_divergence_solver";
+projected,seconds_neighborhood,seconds_boundary,seconds_factors,seconds_non_pressure,\
+seconds_density_solver,seconds_divergence_solver,seconds_bodies";
 
 /// One row of `stats.csv` for the step that ended at `time`.
 pub fn stats_row(time: f64, particles: usize, s: &StepStats) -> String {
     let t = &s.timings;
     format!(
-        "{time:.6},{:.6e},{particles},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e}",
+        "{time:.6},{:.6e},{particles},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e}",
         s.dt,
         s.density_iterations,
         s.divergence_iterations,
@@ -163,10 +163,12 @@ pub fn stats_row(time: f64, particles: usize, s: &StepStats) -> String {
         s.min_boundary_distance,
         s.projected,
         t.neighborhood,
+        t.boundary,
         t.factors,
         t.non_pressure,
         t.density_solver,
         t.divergence_solver,
+        t.bodies,
     )
 }
 

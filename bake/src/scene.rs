@@ -142,6 +142,32 @@ pub struct SolverSpec {
     /// Surface tension coefficient γ of Akinci et al. 2013 (0: off).
     #[serde(default)]
     pub surface_tension: f64,
+    /// How the fluid sees every boundary: `"density_map"` (chapter 7) or `"particles"` (the
+    /// particle-sampled boundaries of Akinci et al. 2012, the baseline).
+    #[serde(default)]
+    pub boundary_model: BoundaryModel,
+    /// Spacing of boundary particles (m) for `"particles"`; default the particle diameter
+    /// 2 r_p, the sampling the thesis compares against.
+    #[serde(default)]
+    pub boundary_spacing: Option<f64>,
+    /// Coulomb friction coefficient of contacts between rigid bodies and walls.
+    #[serde(default = "default_contact_friction")]
+    pub contact_friction: f64,
+}
+
+fn default_contact_friction() -> f64 {
+    0.3
+}
+
+/// How the fluid sees the boundaries (`"solver.boundary_model"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundaryModel {
+    /// Density maps (thesis chapter 7).
+    #[default]
+    DensityMap,
+    /// Boundary particles with pseudo masses (Akinci et al. 2012).
+    Particles,
 }
 
 /// A block of fluid particles on a cubic lattice of spacing 2 r_p (`"fluid"` entries), filled
@@ -197,6 +223,20 @@ pub enum Geometry {
         #[serde(default)]
         scale: Option<f64>,
     },
+    /// A paddle wheel around the z axis (Fig. 7.9): hub, paddles reaching to `radius`,
+    /// extruded over `width` ([`crate::shapes::paddle_wheel_mesh`]).
+    PaddleWheel {
+        /// Hub radius.
+        hub: f64,
+        /// Outer radius of the paddles.
+        radius: f64,
+        /// Number of paddles (≥ 3).
+        paddles: u32,
+        /// Paddle thickness.
+        thickness: f64,
+        /// Extent along the axis.
+        width: f64,
+    },
     /// An hp-SDF asset (`seam bake sdf`), path relative to the scene file.
     Sdf {
         /// The asset.
@@ -240,7 +280,7 @@ pub struct Rotation {
 }
 
 /// How a boundary moves.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Motion {
     /// It does not move.
@@ -255,6 +295,47 @@ pub enum Motion {
         #[serde(default)]
         angular_velocity: [f64; 3],
     },
+    /// A rigid body moved by the fluid, gravity and contacts (two-way coupling).
+    Dynamic {
+        /// Density of the body's material (kg/m³).
+        density: f64,
+        /// Wall thickness (m) of a hollow body (`invert: true`): its solid is the shell
+        /// between the surface and this far outside it. Default the support radius 4 r_p, so
+        /// fluid inside never sees boundaries outside.
+        #[serde(default)]
+        wall: Option<f64>,
+        /// Initial velocity of the centre of mass (m/s).
+        #[serde(default)]
+        linear_velocity: [f64; 3],
+        /// Initial angular velocity (rad/s, world frame).
+        #[serde(default)]
+        angular_velocity: [f64; 3],
+        /// How it is held.
+        #[serde(default)]
+        joint: JointSpec,
+        /// Density changes `[time, density]` in increasing time (Fig. 7.12 doubles it every
+        /// 3 s).
+        #[serde(default)]
+        density_schedule: Vec<[f64; 2]>,
+    },
+}
+
+/// How a dynamic body is held (`"joint"`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum JointSpec {
+    /// Free.
+    #[default]
+    Free,
+    /// Turns about a world axis only.
+    Hinge {
+        /// A point on the axis (m, world).
+        anchor: [f64; 3],
+        /// The axis direction (world).
+        axis: [f64; 3],
+    },
+    /// Held in place (the fluid's force on it is still measured).
+    Fixed,
 }
 
 /// A boundary object (`"boundaries"` entries).
@@ -284,6 +365,9 @@ pub struct BoundarySpec {
     /// Density-map integration tolerance relative to ρ0.
     #[serde(default)]
     pub tolerance: Option<f64>,
+    /// Friction coefficient µ of the fluid on this boundary (Sect. 7.5; 0: frictionless).
+    #[serde(default)]
+    pub friction: f64,
 }
 
 impl BoundarySpec {
@@ -460,6 +544,20 @@ impl Scene {
         if !finite3(&s.gravity) {
             return Err(bad("solver.gravity".into(), "must be finite".into()));
         }
+        if let Some(h) = s.boundary_spacing
+            && !(h.is_finite() && h > 0.0 && h >= 0.1 * s.particle_radius)
+        {
+            return Err(bad(
+                "solver.boundary_spacing".into(),
+                format!("must be a positive number of at least r_p / 10, is {h}"),
+            ));
+        }
+        if !(s.contact_friction.is_finite() && s.contact_friction >= 0.0) {
+            return Err(bad(
+                "solver.contact_friction".into(),
+                format!("must be ≥ 0, is {}", s.contact_friction),
+            ));
+        }
         if s.max_iterations == 0 {
             return Err(bad(
                 "solver.max_iterations".into(),
@@ -517,6 +615,27 @@ impl Scene {
                     ));
                 }
             }
+            if let Geometry::PaddleWheel {
+                hub,
+                radius,
+                paddles,
+                thickness,
+                width,
+            } = b.geometry
+                && !(hub > 0.0
+                    && radius > hub
+                    && radius.is_finite()
+                    && paddles >= 3
+                    && thickness > 0.0
+                    && thickness < 2.0 * hub
+                    && width > 0.0
+                    && width.is_finite())
+            {
+                return Err(bad(
+                    key("geometry.paddle_wheel"),
+                    "needs 0 < hub < radius, paddles ≥ 3, 0 < thickness < 2 hub, width > 0".into(),
+                ));
+            }
             if let Geometry::Mesh { weld: Some(w), .. } = b.geometry
                 && !(w.is_finite() && w >= 0.0)
             {
@@ -546,13 +665,71 @@ impl Scene {
                     "the axis must be finite and non-zero, the angle finite".into(),
                 ));
             }
-            if let Motion::Animated {
-                linear_velocity,
-                angular_velocity,
-            } = b.motion
-                && (!finite3(&linear_velocity) || !finite3(&angular_velocity))
-            {
-                return Err(bad(key("motion"), "velocities must be finite".into()));
+            match &b.motion {
+                Motion::Static => {}
+                Motion::Animated {
+                    linear_velocity,
+                    angular_velocity,
+                } => {
+                    if !finite3(linear_velocity) || !finite3(angular_velocity) {
+                        return Err(bad(key("motion"), "velocities must be finite".into()));
+                    }
+                }
+                Motion::Dynamic {
+                    density,
+                    wall,
+                    linear_velocity,
+                    angular_velocity,
+                    joint,
+                    density_schedule,
+                } => {
+                    let key = |k: &str| format!("boundaries[{i}].motion.dynamic.{k}");
+                    if !(density.is_finite() && *density > 0.0) {
+                        return Err(bad(
+                            key("density"),
+                            format!("must be positive, is {density}"),
+                        ));
+                    }
+                    if let Some(w) = wall
+                        && !(w.is_finite() && *w > 0.0)
+                    {
+                        return Err(bad(key("wall"), format!("must be positive, is {w}")));
+                    }
+                    if !finite3(linear_velocity) || !finite3(angular_velocity) {
+                        return Err(bad(
+                            key("linear_velocity"),
+                            "velocities must be finite".into(),
+                        ));
+                    }
+                    if let JointSpec::Hinge { anchor, axis } = joint
+                        && (!finite3(anchor)
+                            || !finite3(axis)
+                            || Vector3::from(*axis).norm() == 0.0)
+                    {
+                        return Err(bad(
+                            key("joint.hinge"),
+                            "the anchor must be finite, the axis finite and non-zero".into(),
+                        ));
+                    }
+                    let mut last = f64::NEG_INFINITY;
+                    for (k, [t, d]) in density_schedule.iter().enumerate() {
+                        if !(t.is_finite() && *t > last && d.is_finite() && *d > 0.0) {
+                            return Err(bad(
+                                key(&format!("density_schedule[{k}]")),
+                                "needs [time, density] with increasing times and positive \
+                                 densities"
+                                    .into(),
+                            ));
+                        }
+                        last = *t;
+                    }
+                }
+            }
+            if !(b.friction.is_finite() && b.friction >= 0.0) {
+                return Err(bad(
+                    key("friction"),
+                    format!("must be ≥ 0, is {}", b.friction),
+                ));
             }
             for (k, v) in [("cell_size", b.cell_size), ("tolerance", b.tolerance)] {
                 if let Some(v) = v
@@ -595,6 +772,7 @@ impl Scene {
             warm_start: s.warm_start,
             resort_interval: s.resort_interval,
             surface_tension: s.surface_tension,
+            contact_friction: s.contact_friction,
         }
     }
 
@@ -656,8 +834,15 @@ mod tests {
         ))
         .unwrap_err();
         assert!(e.to_string().contains("`boundaries[0].geometry`"), "{e}");
-        let e = Scene::from_json(&MINIMAL.replace("\"invert\": true", "\"motion\": \"dynamic\""))
+        let e = Scene::from_json(&MINIMAL.replace("\"invert\": true", "\"motion\": \"flying\""))
             .unwrap_err();
-        assert!(e.to_string().contains("unknown variant `dynamic`"), "{e}");
+        assert!(e.to_string().contains("unknown variant `flying`"), "{e}");
+        let dynamic = r#""motion": { "dynamic": { "density": -5 } }"#;
+        let e = Scene::from_json(&MINIMAL.replace("\"invert\": true", dynamic)).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`boundaries[0].motion.dynamic.density`"),
+            "{e}"
+        );
     }
 }

@@ -193,6 +193,63 @@ impl Shape {
     }
 }
 
+/// A paddle wheel around the z axis (the water wheels of thesis Fig. 7.9): a hub of radius
+/// `hub` with `paddles` straight paddles of thickness `thickness` reaching to `radius`,
+/// extruded over `width` along z. The profile is star-shaped about the axis, so the mesh is a
+/// closed, consistently oriented prism.
+///
+/// ```
+/// use seam_bake::shapes::paddle_wheel_mesh;
+/// let m = paddle_wheel_mesh(0.1, 0.3, 6, 0.03, 0.2);
+/// assert!(m.signed_volume() > 0.0);
+/// assert!(seam_bake::mesh_check::check(&m).is_closed_manifold());
+/// ```
+pub fn paddle_wheel_mesh(
+    hub: f64,
+    radius: f64,
+    paddles: u32,
+    thickness: f64,
+    width: f64,
+) -> crate::mesh::TriangleMesh {
+    let n = paddles.max(3);
+    let t = 0.5 * thickness.min(hub);
+    let base = (hub * hub - t * t).max(0.0).sqrt();
+    // The profile, counter-clockwise: per paddle its right base, right tip, left tip, left base.
+    let mut profile = Vec::with_capacity(4 * n as usize);
+    for k in 0..n {
+        let a = std::f64::consts::TAU * f64::from(k) / f64::from(n);
+        let (u, v) = ([a.cos(), a.sin()], [-a.sin(), a.cos()]);
+        let at = |r: f64, side: f64| [r * u[0] + side * t * v[0], r * u[1] + side * t * v[1]];
+        profile.extend([
+            at(base, -1.0),
+            at(radius, -1.0),
+            at(radius, 1.0),
+            at(base, 1.0),
+        ]);
+    }
+    let m = profile.len() as u32;
+    let h = 0.5 * width;
+    let mut vertices = vec![[0.0, 0.0, -h], [0.0, 0.0, h]];
+    for p in &profile {
+        vertices.push([p[0], p[1], -h]);
+    }
+    for p in &profile {
+        vertices.push([p[0], p[1], h]);
+    }
+    let (bottom, top) = (|i: u32| 2 + i % m, |i: u32| 2 + m + i % m);
+    let mut triangles = Vec::new();
+    for i in 0..m {
+        triangles.push([1, top(i), top(i + 1)]);
+        triangles.push([0, bottom(i + 1), bottom(i)]);
+        triangles.push([bottom(i), bottom(i + 1), top(i + 1)]);
+        triangles.push([bottom(i), top(i + 1), top(i)]);
+    }
+    crate::mesh::TriangleMesh {
+        vertices,
+        triangles,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

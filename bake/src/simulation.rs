@@ -9,7 +9,7 @@
 //! let scene = Scene::load("assets/scenes/dam_break.json")?;
 //! let mut sim = Simulation::new(&scene, "assets/scenes".as_ref(), "cache".as_ref(), &mut |_, _| {})?;
 //! while sim.solver.time() < 0.1 {
-//!     let stats = sim.solver.step();
+//!     let stats = sim.step();
 //!     assert!(stats.min_boundary_distance > 0.0);
 //! }
 //! # Ok::<(), Box<dyn std::error::Error>>(())
@@ -22,7 +22,9 @@ use std::time::Instant;
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use seam_formats::{AssetKind, Container, Manifest, Source};
 use seam_runtime::boundary::DensityMap;
-use seam_runtime::dfsph::{Boundary, Dfsph};
+use seam_runtime::dfsph::{Boundary, Dfsph, StepStats};
+use seam_runtime::particle_boundary::ParticleBoundary;
+use seam_runtime::rigid_body::{BodyId, Joint, MassProperties, RigidBody};
 use seam_runtime::sdf::HpSdf;
 use serde_json::json;
 
@@ -31,7 +33,9 @@ use crate::distance::{MeshDistance, SignMode};
 use crate::hp_fit::SignedDistance;
 use crate::mesh::TriangleMesh;
 use crate::mesh_check;
-use crate::scene::{BoundarySpec, Geometry, Motion, Scene};
+use crate::scene::{BoundaryModel, BoundarySpec, Geometry, JointSpec, Motion, Scene};
+use crate::shapes::Shape;
+use crate::surface_sampling::poisson_disk;
 
 /// Why a scene cannot be simulated.
 #[derive(Debug, thiserror::Error)]
@@ -85,6 +89,17 @@ pub struct Simulation {
     pub boundaries: Vec<PreparedBoundary>,
     /// Particles of the fluid blocks that started inside a boundary and were removed.
     pub removed_particles: usize,
+    /// Boundary particles per boundary (0 for the density-map model).
+    pub boundary_particles: Vec<usize>,
+    schedules: Vec<Schedule>,
+}
+
+/// A body whose density changes at given times.
+struct Schedule {
+    body: BodyId,
+    base: MassProperties,
+    density: f64,
+    steps: Vec<[f64; 2]>,
 }
 
 /// The exact signed distance of a boundary in its own frame, when the scene has its source.
@@ -111,6 +126,7 @@ fn describe(g: &Geometry) -> String {
         Geometry::Mesh { path, .. } => format!("mesh {}", path.display()),
         Geometry::Sdf { path } => format!("hp-SDF {}", path.display()),
         Geometry::DensityMap { path } => format!("density map {}", path.display()),
+        Geometry::PaddleWheel { paddles, .. } => format!("paddle wheel with {paddles} paddles"),
         other => other
             .shape()
             .map_or_else(|| "shape".into(), |s| s.name().to_owned()),
@@ -129,9 +145,19 @@ impl Simulation {
         let mut boundaries = Vec::new();
         let mut prepared = Vec::new();
         let mut exacts: Vec<Option<(Exact, f64, bool)>> = Vec::new();
+        let mut bodies = Vec::new();
+        let mut sampled_counts = Vec::new();
+        let mut schedules = Vec::new();
+        let rp = scene.solver.particle_radius;
         for (index, spec) in scene.boundaries.iter().enumerate() {
             let (map, info, exact) = prepare(scene, index, spec, scene_dir, cache_dir, progress)?;
+            let fail = |message: String| SimulationError::Boundary {
+                index,
+                what: describe(&spec.geometry),
+                message,
+            };
             let mut b = Boundary::placed(map, spec.orientation(), Vector3::from(spec.translation));
+            b.friction = spec.friction;
             if let Motion::Animated {
                 linear_velocity,
                 angular_velocity,
@@ -140,9 +166,126 @@ impl Simulation {
                 b.linear_velocity = Vector3::from(linear_velocity);
                 b.angular_velocity = Vector3::from(angular_velocity);
             }
+            // The fluid-side signed distance in the boundary's frame (the map's Φ, exactly).
+            let (invert, thickness) = (spec.invert, spec.thickness);
+            let fluid_phi = exact.as_ref().map(|(e, bounds)| {
+                let phi = move |p: [f64; 3]| {
+                    let raw = e.distance(p);
+                    (if invert { -raw } else { raw }) - thickness
+                };
+                let wall = match spec.motion {
+                    Motion::Dynamic { wall, .. } => wall.unwrap_or(4.0 * rp),
+                    _ => 0.0,
+                };
+                let pad = thickness.abs() + wall + 4.0 * rp;
+                (
+                    phi,
+                    seam_formats::Aabb::new(
+                        bounds.min.map(|v| v - pad),
+                        bounds.max.map(|v| v + pad),
+                    ),
+                )
+            });
+            let needs_geometry = || {
+                fail(
+                    "a prebaked density map has no geometry to sample boundary particles or \
+                     contact points from; give the mesh, shape or hp-SDF instead"
+                        .into(),
+                )
+            };
+            let mut surface: Option<(f64, Vec<[f64; 3]>)> = None;
+            if scene.solver.boundary_model == BoundaryModel::Particles {
+                let (phi, bounds) = fluid_phi.as_ref().ok_or_else(needs_geometry)?;
+                let spacing = scene.solver.boundary_spacing.unwrap_or(2.0 * rp);
+                progress(&format!("sampling boundaries[{index}] with particles"), 0.0);
+                // Poisson-disk sets have about 0.65 samples per disk radius squared: a radius
+                // of 0.8 h gives the density of a square lattice of spacing h.
+                let pts = poisson_disk(phi, *bounds, 0.8 * spacing);
+                if pts.is_empty() {
+                    return Err(fail(format!(
+                        "no surface found to sample at spacing {spacing}"
+                    )));
+                }
+                let points = pts.iter().map(|p| Vector3::from(*p)).collect();
+                b = b.with_particles(Arc::new(ParticleBoundary::new(
+                    points,
+                    scene.support_radius(),
+                    scene.solver.rest_density,
+                )));
+                surface = Some((spacing, pts));
+            }
+            sampled_counts.push(b.sampled.as_ref().map_or(0, |s| s.len()));
+            if let Motion::Dynamic {
+                density,
+                wall,
+                linear_velocity,
+                angular_velocity,
+                joint,
+                density_schedule,
+            } = &spec.motion
+            {
+                let (phi, bounds) = fluid_phi.as_ref().ok_or_else(needs_geometry)?;
+                let wall = wall.unwrap_or(4.0 * rp);
+                let mass = match (spec.geometry.shape(), invert) {
+                    (Some(Shape::Sphere { radius }), false) => {
+                        MassProperties::sphere(radius + thickness, *density)
+                    }
+                    (Some(Shape::Sphere { radius }), true) => {
+                        crate::mass_properties::spherical_shell(
+                            radius - thickness,
+                            radius - thickness + wall,
+                            *density,
+                        )
+                    }
+                    (Some(Shape::Box { half }), false) if thickness == 0.0 => {
+                        MassProperties::cuboid(half, *density)
+                    }
+                    _ => {
+                        let solid = |p: [f64; 3]| {
+                            let d = phi(p);
+                            d < 0.0 && (!invert || d > -wall)
+                        };
+                        crate::mass_properties::integrate(&solid, *bounds, *density, 96)
+                    }
+                };
+                if mass.mass.is_nan() || mass.mass <= 0.0 {
+                    return Err(fail("the body has no volume".into()));
+                }
+                let mut body = RigidBody::new(mass, b.rotation, b.translation);
+                body.linear_velocity = Vector3::from(*linear_velocity);
+                body.angular_velocity = Vector3::from(*angular_velocity);
+                body.joint = match joint {
+                    JointSpec::Free => Joint::Free,
+                    JointSpec::Fixed => Joint::Fixed,
+                    JointSpec::Hinge { anchor, axis } => Joint::Hinge {
+                        anchor: Vector3::from(*anchor),
+                        axis: nalgebra::Unit::new_normalize(Vector3::from(*axis)),
+                    },
+                };
+                // Contact points: the solid's outer surface (for a hollow body the outside
+                // of its wall) at the particle diameter.
+                let pts = if invert {
+                    poisson_disk(&|p| phi(p) + wall, *bounds, 2.0 * rp)
+                } else {
+                    match surface.take() {
+                        Some((h, pts)) if (h - 2.0 * rp).abs() < 1e-12 => pts,
+                        _ => poisson_disk(phi, *bounds, 2.0 * rp),
+                    }
+                };
+                body.contact_points = pts.into_iter().map(Vector3::from).collect();
+                bodies.push((boundaries.len(), body));
+                if !density_schedule.is_empty() {
+                    schedules.push(Schedule {
+                        body: BodyId(schedules.len() as u32),
+                        base: mass,
+                        density: *density,
+                        steps: density_schedule.clone(),
+                    });
+                }
+            }
             boundaries.push(b);
             prepared.push(info);
-            exacts.push(exact.map(|e| (e, spec.thickness, spec.invert)));
+            exacts.push(exact.map(|(e, _)| (e, spec.thickness, spec.invert)));
         }
         // Every block must lie (at least partly) in some boundary's map.
         let local = |b: &Boundary, x: &Vector3<f64>| -> Point3<f64> {
@@ -171,28 +314,80 @@ impl Simulation {
         }
         let mut particles = scene.particles();
         let before = particles.len();
+        // A body placed into fluid would start with the compressed layer at its surface and be
+        // flung out by the first pressure solve: around bodies, particles closer than the
+        // rest distance r/2 go too.
+        let dynamic: Vec<bool> = scene
+            .boundaries
+            .iter()
+            .map(|b| matches!(b.motion, Motion::Dynamic { .. }))
+            .collect();
+        let clearance = 0.5 * scene.support_radius();
         particles.retain(|x| {
-            boundaries.iter().zip(&exacts).all(|(b, e)| match e {
-                Some((d, thickness, invert)) => {
-                    let raw = d.distance(local(b, x).coords.into());
-                    let phi = if *invert { -raw } else { raw } - thickness;
-                    phi >= 0.0
-                }
-                // A prebaked map: the solver projects particles inside its band.
-                None => true,
-            })
+            boundaries
+                .iter()
+                .zip(&exacts)
+                .zip(&dynamic)
+                .all(|((b, e), dynamic)| match e {
+                    Some((d, thickness, invert)) => {
+                        let raw = d.distance(local(b, x).coords.into());
+                        let phi = if *invert { -raw } else { raw } - thickness;
+                        phi >= if *dynamic { clearance } else { 0.0 }
+                    }
+                    // A prebaked map: the solver projects particles inside its band.
+                    None => true,
+                })
         });
         let removed = before - particles.len();
         if particles.is_empty() {
             return Err(SimulationError::NoFluid);
         }
+        let mut solver = Dfsph::new(scene.params(), particles, boundaries);
+        let mut ids = Vec::new();
+        for (b, body) in bodies {
+            ids.extend(solver.attach_body(b, body));
+        }
+        // Schedules were numbered in body order; map them to the attached ids.
+        for s in &mut schedules {
+            if let Some(id) = ids.get(s.body.0 as usize) {
+                s.body = *id;
+            }
+        }
         Ok(Simulation {
-            solver: Dfsph::new(scene.params(), particles, boundaries),
+            solver,
             boundaries: prepared,
             removed_particles: removed,
+            boundary_particles: sampled_counts,
+            schedules,
         })
     }
+
+    /// One step of the solver, after applying the density schedules of dynamic bodies at the
+    /// current time.
+    pub fn step(&mut self) -> StepStats {
+        let t = self.solver.time();
+        for s in &self.schedules {
+            let density = s
+                .steps
+                .iter()
+                .rev()
+                .find(|[time, _]| *time <= t)
+                .map_or(s.density, |[_, d]| *d);
+            if let Some(body) = self.solver.bodies.get_mut(s.body.0 as usize) {
+                body.mass_properties = s.base.scaled(density / s.density);
+            }
+        }
+        self.solver.step()
+    }
 }
+
+/// What [`prepare`] gives: the map, what happened, and (without a prebaked map) the exact
+/// signed distance in the boundary's frame with its bounds.
+type Prepared = (
+    Arc<DensityMap>,
+    PreparedBoundary,
+    Option<(Exact, seam_formats::Aabb)>,
+);
 
 /// The density map of one boundary: from the scene's asset, the cache, or a fresh bake.
 fn prepare(
@@ -202,7 +397,7 @@ fn prepare(
     scene_dir: &Path,
     cache_dir: &Path,
     progress: &mut dyn FnMut(&str, f64),
-) -> Result<(Arc<DensityMap>, PreparedBoundary, Option<Exact>), SimulationError> {
+) -> Result<Prepared, SimulationError> {
     let what = describe(&spec.geometry);
     let fail = |message: String| SimulationError::Boundary {
         index,
@@ -288,6 +483,26 @@ fn prepare(
                     hash.into_bytes(),
                 )
             }
+            Geometry::PaddleWheel {
+                hub,
+                radius,
+                paddles,
+                thickness,
+                width,
+            } => {
+                let mesh =
+                    crate::shapes::paddle_wheel_mesh(*hub, *radius, *paddles, *thickness, *width);
+                let bounds = mesh.bounds().ok_or_else(|| fail("no vertices".into()))?;
+                (
+                    Box::new(MeshDistance::new(&mesh, SignMode::PseudoNormal)),
+                    bounds,
+                    Source {
+                        name: "paddle wheel".into(),
+                        content_hash: None,
+                    },
+                    Vec::new(),
+                )
+            }
             other => {
                 let shape = other
                     .shape()
@@ -341,6 +556,7 @@ fn prepare(
         Geometry::Mesh { path, .. } | Geometry::Sdf { path } => path
             .file_stem()
             .map_or_else(|| "boundary".into(), |s| s.to_string_lossy().into_owned()),
+        Geometry::PaddleWheel { .. } => "paddle_wheel".to_owned(),
         g => g.shape().map_or("boundary", |s| s.name()).to_owned(),
     };
     let path = cache_dir.join(format!("{stem}-{key:016x}.seam"));
@@ -353,7 +569,7 @@ fn prepare(
             seconds: 0.0,
             bytes,
         };
-        return Ok((map, info, Some(exact)));
+        return Ok((map, info, Some((exact, bounds))));
     }
     std::fs::create_dir_all(cache_dir).map_err(|e| {
         fail(format!(
@@ -392,7 +608,7 @@ fn prepare(
         seconds,
         bytes,
     };
-    Ok((map, info, Some(exact)))
+    Ok((map, info, Some((exact, bounds))))
 }
 
 /// The orientation of a boundary as `[w, x, y, z]`.

@@ -38,7 +38,7 @@ fn simulate(scene: &Scene, dir: &Path, seconds: f64) -> Res<Outcome> {
     let start = Instant::now();
     let mut stable = true;
     while sim.solver.time() < seconds - 1e-9 {
-        let s = sim.solver.step();
+        let s = sim.step();
         steps += 1;
         it_d += s.density_iterations;
         it_v += s.divergence_iterations;

@@ -62,6 +62,8 @@ use rayon::prelude::*;
 use crate::boundary::DensityMap;
 use crate::kernel::CubicSpline;
 use crate::neighborhood::NeighborSearch;
+use crate::particle_boundary::ParticleBoundary;
+use crate::rigid_body::{BodyId, RigidBody};
 
 /// Fluid particles, structure of arrays.
 #[derive(Debug, Clone, Default)]
@@ -202,19 +204,29 @@ impl Particles {
 }
 
 /// A boundary object: a shared density map placed by a rigid transform and moving with a
-/// rigid velocity (zero for static boundaries).
+/// rigid velocity (zero for static boundaries), optionally sampled by particles (Akinci et al.
+/// 2012) and optionally driven by a rigid body.
 #[derive(Clone)]
 pub struct Boundary {
-    /// The map (shared between instances).
+    /// The map (shared between instances). With [`Boundary::sampled`] unset, the fluid sees
+    /// its ρ_B and ∇ρ_B; it always provides Φ for contacts between bodies.
     pub map: Arc<DensityMap>,
+    /// Boundary particles (Akinci et al. 2012): when set, the fluid sees these instead of the
+    /// map's ρ_B (the baseline of chapter 7); Φ is then not evaluated at fluid particles, so
+    /// nothing pushes a particle that crossed the surface back out.
+    pub sampled: Option<Arc<ParticleBoundary>>,
     /// Orientation of the map's frame in the world.
     pub rotation: UnitQuaternion<f64>,
-    /// Position of the map's origin in the world (the body's centre `c`).
+    /// Position of the map's origin in the world.
     pub translation: Vector3<f64>,
     /// Linear velocity of the map's origin.
     pub linear_velocity: Vector3<f64>,
     /// Angular velocity (world frame).
     pub angular_velocity: Vector3<f64>,
+    /// Friction coefficient µ of Sect. 7.5 (0: frictionless).
+    pub friction: f64,
+    /// The rigid body that moves this boundary ([`Dfsph::attach_body`]), if any.
+    pub body: Option<BodyId>,
 }
 
 impl Boundary {
@@ -231,11 +243,20 @@ impl Boundary {
     ) -> Boundary {
         Boundary {
             map,
+            sampled: None,
             rotation,
             translation,
             linear_velocity: Vector3::zeros(),
             angular_velocity: Vector3::zeros(),
+            friction: 0.0,
+            body: None,
         }
+    }
+
+    /// The same boundary seen by the fluid through boundary particles (Akinci et al. 2012).
+    pub fn with_particles(mut self, particles: Arc<ParticleBoundary>) -> Boundary {
+        self.sampled = Some(particles);
+        self
     }
 
     /// `true` when the boundary moves.
@@ -284,6 +305,9 @@ pub struct DfsphParams {
     pub resort_interval: usize,
     /// Surface tension coefficient γ of Akinci et al. 2013 (cohesion and curvature; 0: off).
     pub surface_tension: f64,
+    /// Coulomb friction coefficient of contacts between rigid bodies (and with static
+    /// boundaries).
+    pub contact_friction: f64,
 }
 
 impl Default for DfsphParams {
@@ -302,6 +326,7 @@ impl Default for DfsphParams {
             warm_start: true,
             resort_interval: 100,
             surface_tension: 0.0,
+            contact_friction: 0.3,
         }
     }
 }
@@ -311,7 +336,10 @@ impl Default for DfsphParams {
 pub struct StepTimings {
     /// Neighbourhood search (and the z-order re-sort when it happens).
     pub neighborhood: f64,
-    /// Boundary lookups, densities and factors α.
+    /// Boundary lookups at every particle: density-map samples, or the neighbour search and
+    /// sums over boundary particles for sampled boundaries; the projection out of boundaries.
+    pub boundary: f64,
+    /// Densities and factors α (and the per-pair kernel values the solvers reuse).
     pub factors: f64,
     /// Non-pressure accelerations and the time step.
     pub non_pressure: f64,
@@ -319,16 +347,20 @@ pub struct StepTimings {
     pub density_solver: f64,
     /// The divergence-free solver.
     pub divergence_solver: f64,
+    /// Rigid bodies: impulses from the fluid, integration and contacts.
+    pub bodies: f64,
 }
 
 impl StepTimings {
     /// The sum of the parts.
     pub fn total(&self) -> f64 {
         self.neighborhood
+            + self.boundary
             + self.factors
             + self.non_pressure
             + self.density_solver
             + self.divergence_solver
+            + self.bodies
     }
 }
 
@@ -404,6 +436,11 @@ struct BoundaryAt {
     grad_phi: Vector3<f64>,
     /// `∇ρ_B · v_B` summed over the boundaries (0 for static ones).
     rate: f64,
+    /// The part of `rho`, `grad` and `rate` from particle-sampled boundaries: the density
+    /// prediction extrapolates it to first order instead of re-sampling.
+    sampled_rho: f64,
+    sampled_grad: Vector3<f64>,
+    sampled_rate: f64,
 }
 
 impl BoundaryAt {
@@ -413,7 +450,20 @@ impl BoundaryAt {
         phi: f64::INFINITY,
         grad_phi: Vector3::new(0.0, 0.0, 0.0),
         rate: 0.0,
+        sampled_rho: 0.0,
+        sampled_grad: Vector3::new(0.0, 0.0, 0.0),
+        sampled_rate: 0.0,
     };
+}
+
+/// One boundary's contribution at one point.
+#[derive(Debug, Clone, Copy)]
+struct OneBoundary {
+    rho: f64,
+    grad: Vector3<f64>,
+    rate: f64,
+    phi: f64,
+    grad_phi: Vector3<f64>,
 }
 
 /// The buffers a pressure solve works in (taken from the solver for the solve and put back, so
@@ -438,6 +488,8 @@ pub struct Dfsph {
     pub particles: Particles,
     /// Boundaries.
     pub boundaries: Vec<Boundary>,
+    /// Rigid bodies driving boundaries ([`Dfsph::attach_body`]).
+    pub bodies: Vec<RigidBody>,
     kernel: CubicSpline,
     mass: f64,
     search: NeighborSearch,
@@ -489,6 +541,7 @@ impl Dfsph {
             params,
             particles,
             boundaries,
+            bodies: Vec::new(),
             time: 0.0,
             last_dt: params.dt_range[1],
             steps: 0,
@@ -547,21 +600,19 @@ impl Dfsph {
 
     /// The force every particle exerts on boundary `b`, summed, and its torque about the
     /// boundary's origin: `f_{B←i} = m_i (p_i/ρ_i²) ∇ρ_B` (Sect. 7.5), with the pressures of
-    /// [`Dfsph::pressures`]. The total momentum of fluid and body is conserved when the
-    /// body receives this force.
+    /// [`Dfsph::pressures`]. A body attached with [`Dfsph::attach_body`] receives exactly the
+    /// impulses its boundary terms took from the fluid (see [`RigidBody::fluid_impulse`]).
     pub fn boundary_force(&self, b: usize) -> (Vector3<f64>, Vector3<f64>) {
         let Some(bd) = self.boundaries.get(b) else {
             return (Vector3::zeros(), Vector3::zeros());
         };
-        let map = bd.map.get();
         let p = &self.particles;
         let mut f = Vector3::zeros();
         let mut torque = Vector3::zeros();
         for i in 0..p.len() {
-            let s = map.sample_rigid(&Point3::from(p.x[i]), &bd.rotation, &bd.translation);
-            if s.rho > 0.0 {
+            if let Some(s) = Dfsph::sample_one(bd, &bd.rotation, &bd.translation, &p.x[i]) {
                 let k = p.kappa[i] + p.kappa_v[i];
-                let fi = s.grad_rho * (self.mass * k / p.density[i]);
+                let fi = s.grad * (self.mass * k / p.density[i]);
                 f += fi;
                 torque += (p.x[i] - bd.translation).cross(&fi);
             }
@@ -569,27 +620,120 @@ impl Dfsph {
         (f, torque)
     }
 
-    /// Boundary lookups at `x` with the boundaries at their poses `poses` (current when
-    /// `None`); the particle velocity `v` (for the boundary part of Dρ/Dt).
-    fn lookup(
-        boundaries: &[Boundary],
-        poses: Option<&[(UnitQuaternion<f64>, Vector3<f64>)]>,
+    /// Attaches `body` to boundary `b`: from now on the body's pose and velocity move the
+    /// boundary, and the fluid's pressure and friction impulses on the boundary move the body
+    /// (two-way coupling, Sect. 7.5). Returns the body's id, or `None` for a bad index.
+    ///
+    /// ```no_run
+    /// # use std::sync::Arc;
+    /// # use nalgebra::Vector3;
+    /// use seam_runtime::boundary::DensityMap;
+    /// use seam_runtime::dfsph::{Boundary, Dfsph, DfsphParams, Particles};
+    /// use seam_runtime::rigid_body::{MassProperties, RigidBody};
+    /// let tank = Arc::new(DensityMap::open("tank.seam")?);
+    /// let ball = Arc::new(DensityMap::open("ball.seam")?);
+    /// let at = Vector3::new(0.0, 0.6, 0.0);
+    /// let fluid = Particles::lattice([-0.5, 0.0, -0.5], [0.5, 0.5, 0.5], 0.02);
+    /// let mut sim = Dfsph::new(DfsphParams::default(), fluid,
+    ///     vec![Boundary::fixed(tank), Boundary::placed(ball, Default::default(), at)]);
+    /// let body = RigidBody::new(MassProperties::sphere(0.1, 500.0), Default::default(), at);
+    /// sim.attach_body(1, body);
+    /// sim.step();
+    /// # Ok::<(), seam_formats::Error>(())
+    /// ```
+    pub fn attach_body(&mut self, b: usize, body: RigidBody) -> Option<BodyId> {
+        if b >= self.boundaries.len() {
+            return None;
+        }
+        let id = BodyId(self.bodies.len() as u32);
+        self.bodies.push(body);
+        self.boundaries[b].body = Some(id);
+        self.sync_boundary(b);
+        Some(id)
+    }
+
+    /// The body attached to boundary `b`.
+    pub fn body_of(&self, b: usize) -> Option<&RigidBody> {
+        let id = self.boundaries.get(b)?.body?;
+        self.bodies.get(id.0 as usize)
+    }
+
+    /// Copies the pose and velocity of boundary `b`'s body to the boundary.
+    fn sync_boundary(&mut self, b: usize) {
+        let Some(id) = self.boundaries[b].body else {
+            return;
+        };
+        let body = &self.bodies[id.0 as usize];
+        let (rotation, translation) = body.map_pose();
+        let bd = &mut self.boundaries[b];
+        bd.rotation = rotation;
+        bd.translation = translation;
+        bd.linear_velocity = body.velocity_at(&translation);
+        bd.angular_velocity = body.angular_velocity;
+    }
+
+    /// Boundary `b`'s ρ_B, ∇ρ_B, the boundary part of Dρ/Dt and (maps only) Φ at world point
+    /// `x`, with the boundary at pose `(rot, trans)`; `None` beyond its reach.
+    #[inline]
+    fn sample_one(
+        b: &Boundary,
+        rot: &UnitQuaternion<f64>,
+        trans: &Vector3<f64>,
         x: &Vector3<f64>,
-    ) -> BoundaryAt {
-        let mut out = BoundaryAt::NONE;
-        for (bi, b) in boundaries.iter().enumerate() {
-            let (rot, trans) = match poses {
-                Some(p) => (&p[bi].0, &p[bi].1),
-                None => (&b.rotation, &b.translation),
-            };
-            let s = b.map.get().sample_rigid(&Point3::from(*x), rot, trans);
-            if !s.in_band {
-                continue;
+    ) -> Option<OneBoundary> {
+        match &b.sampled {
+            None => {
+                let s = b.map.get().sample_rigid(&Point3::from(*x), rot, trans);
+                if !s.in_band {
+                    return None;
+                }
+                let rate = if b.is_moving() {
+                    s.grad_rho.dot(&b.velocity_at(x))
+                } else {
+                    0.0
+                };
+                Some(OneBoundary {
+                    rho: s.rho,
+                    grad: s.grad_rho,
+                    rate,
+                    phi: s.phi,
+                    grad_phi: s.grad_phi,
+                })
             }
+            Some(particles) => {
+                let local = rot.inverse_transform_vector(&(x - trans));
+                let velocity = b.is_moving().then(|| {
+                    (
+                        rot.inverse_transform_vector(&b.linear_velocity),
+                        rot.inverse_transform_vector(&b.angular_velocity),
+                    )
+                });
+                let s = particles.sample(&local, velocity);
+                (s.neighbors > 0).then(|| OneBoundary {
+                    rho: s.rho,
+                    grad: rot * s.grad_rho,
+                    rate: s.rate,
+                    phi: f64::INFINITY,
+                    grad_phi: Vector3::zeros(),
+                })
+            }
+        }
+    }
+
+    /// Boundary lookups at `x` with the boundaries at their current poses.
+    fn lookup(boundaries: &[Boundary], x: &Vector3<f64>) -> BoundaryAt {
+        let mut out = BoundaryAt::NONE;
+        for b in boundaries {
+            let Some(s) = Dfsph::sample_one(b, &b.rotation, &b.translation, x) else {
+                continue;
+            };
             out.rho += s.rho;
-            out.grad += s.grad_rho;
-            if b.is_moving() {
-                out.rate += s.grad_rho.dot(&b.velocity_at(x));
+            out.grad += s.grad;
+            out.rate += s.rate;
+            if b.sampled.is_some() {
+                out.sampled_rho += s.rho;
+                out.sampled_grad += s.grad;
+                out.sampled_rate += s.rate;
             }
             if s.phi < out.phi {
                 out.phi = s.phi;
@@ -610,7 +754,7 @@ impl Dfsph {
             .zip(self.v.par_iter_mut())
             .zip(self.at.par_iter_mut())
             .map(|((x, v), a)| {
-                *a = Dfsph::lookup(boundaries, None, x);
+                *a = Dfsph::lookup(boundaries, x);
                 let mut moved = false;
                 // The linearisation may fall short near corners: a few passes.
                 for _ in 0..4 {
@@ -628,11 +772,217 @@ impl Dfsph {
                         *v -= n * vn;
                     }
                     moved = true;
-                    *a = Dfsph::lookup(boundaries, None, x);
+                    *a = Dfsph::lookup(boundaries, x);
                 }
                 usize::from(moved)
             })
             .sum()
+    }
+
+    /// Adds, to the body of every body-driven boundary, the impulse its boundary term gave the
+    /// fluid in a solve with summed stiffness `k` and step `dt`:
+    /// `J = Σ_i m Δt (k_i/ρ_i) ∇ρ_B(x_i)`, and its angular impulse about the centre of mass.
+    /// Sums run sequentially in particle order (thread-count independent).
+    fn gather_impulses(&mut self, k: &[f64], dt: f64) {
+        for b in 0..self.boundaries.len() {
+            let Some(id) = self.boundaries[b].body else {
+                continue;
+            };
+            let bd = &self.boundaries[b];
+            let c = self.bodies[id.0 as usize].position;
+            let (x, rho, at) = (&self.particles.x, &self.particles.density, &self.at);
+            let m = self.mass;
+            let parts: Vec<(Vector3<f64>, Vector3<f64>)> = (0..x.len())
+                .into_par_iter()
+                .with_min_len(512)
+                .map(|i| {
+                    if at[i].rho <= 0.0 || k[i] == 0.0 {
+                        return (Vector3::zeros(), Vector3::zeros());
+                    }
+                    match Dfsph::sample_one(bd, &bd.rotation, &bd.translation, &x[i]) {
+                        Some(s) => {
+                            let j = s.grad * (m * dt * k[i] / rho[i]);
+                            (j, (x[i] - c).cross(&j))
+                        }
+                        None => (Vector3::zeros(), Vector3::zeros()),
+                    }
+                })
+                .collect();
+            let (mut j, mut l) = (Vector3::zeros(), Vector3::zeros());
+            for (pj, pl) in parts {
+                j += pj;
+                l += pl;
+            }
+            let body = &mut self.bodies[id.0 as usize];
+            body.fluid_impulse += j;
+            body.fluid_angular_impulse += l;
+            body.apply_impulse(&j, &l);
+            self.sync_boundary(b);
+        }
+    }
+
+    /// The Coulomb-like friction of Sect. 7.5 on the predicted velocities `self.v`, for every
+    /// boundary with µ > 0: `f_{i,f} = −µ m_i (p_i/ρ_i²) ‖∇ρ_B‖ t_i` with the tangential
+    /// relative velocity `t_i = Δv_i − (Δv_i·n_i) n_i`, `Δv_i = v_i − v_B`, `n_i = ∇ρ_B/‖∇ρ_B‖`,
+    /// clamped (`f'_{i,f}`) so that it never reverses the tangential velocity; the opposite
+    /// impulse goes to the boundary's body. The pressures are the last step's.
+    fn friction(&mut self, dt: f64) {
+        for b in 0..self.boundaries.len() {
+            let mu = self.boundaries[b].friction;
+            if mu <= 0.0 {
+                continue;
+            }
+            let bd = &self.boundaries[b];
+            let p = &self.particles;
+            let at = &self.at;
+            let dv: Vec<Vector3<f64>> = (0..p.len())
+                .into_par_iter()
+                .with_min_len(512)
+                .map(|i| {
+                    let k = p.kappa[i] + p.kappa_v[i];
+                    if at[i].rho <= 0.0 || k <= 0.0 {
+                        return Vector3::zeros();
+                    }
+                    let Some(s) = Dfsph::sample_one(bd, &bd.rotation, &bd.translation, &p.x[i])
+                    else {
+                        return Vector3::zeros();
+                    };
+                    let g = s.grad.norm();
+                    if g <= 0.0 {
+                        return Vector3::zeros();
+                    }
+                    let n = s.grad / g;
+                    let rel = self.v[i] - bd.velocity_at(&p.x[i]);
+                    let t = rel - n * rel.dot(&n);
+                    // Δt µ (p/ρ²) ‖∇ρ_B‖, with p/ρ² = κ/ρ; at most the whole slip.
+                    let c = (dt * mu * k / p.density[i] * g).min(1.0);
+                    -t * c
+                })
+                .collect();
+            let mut j = Vector3::zeros();
+            let mut l = Vector3::zeros();
+            let c = bd
+                .body
+                .map(|id| self.bodies[id.0 as usize].position)
+                .unwrap_or_default();
+            for (i, d) in dv.iter().enumerate() {
+                self.v[i] += d;
+                let ji = -d * self.mass;
+                j += ji;
+                l += (self.particles.x[i] - c).cross(&ji);
+            }
+            if let Some(id) = self.boundaries[b].body {
+                let body = &mut self.bodies[id.0 as usize];
+                body.fluid_impulse += j;
+                body.fluid_angular_impulse += l;
+                body.apply_impulse(&j, &l);
+                self.sync_boundary(b);
+            }
+        }
+    }
+
+    /// Advances every body by `dt` (gravity, contacts, then the pose with the new velocities)
+    /// and moves its boundary with it.
+    fn advance_bodies(&mut self, dt: f64) {
+        let g = Vector3::from(self.params.gravity);
+        for body in &mut self.bodies {
+            body.update_velocity(dt, &g);
+        }
+        self.resolve_contacts(dt);
+        for body in &mut self.bodies {
+            body.update_pose(dt);
+        }
+        for b in 0..self.boundaries.len() {
+            self.sync_boundary(b);
+        }
+    }
+
+    /// Velocity impulses at the contact points of every body (its [`RigidBody::contact_points`])
+    /// that lie inside another boundary (Φ < 0 there): the normal velocity is raised to push
+    /// the point out by a fifth of the depth per step, with Coulomb friction
+    /// ([`DfsphParams::contact_friction`]); a few sequential passes.
+    fn resolve_contacts(&mut self, dt: f64) {
+        struct Contact {
+            body: usize,
+            other: Option<usize>,
+            other_boundary: usize,
+            x: Vector3<f64>,
+            n: Vector3<f64>,
+            depth: f64,
+            total: f64,
+        }
+        let mut contacts = Vec::new();
+        for (a, ba) in self.boundaries.iter().enumerate() {
+            let Some(ida) = ba.body else { continue };
+            let body = &self.bodies[ida.0 as usize];
+            let (rot, trans) = body.map_pose();
+            for p in &body.contact_points {
+                let x = rot * p + trans;
+                for (o, bo) in self.boundaries.iter().enumerate() {
+                    if o == a || bo.body == Some(ida) {
+                        continue;
+                    }
+                    let s =
+                        bo.map
+                            .get()
+                            .sample_rigid(&Point3::from(x), &bo.rotation, &bo.translation);
+                    let norm = s.grad_phi.norm();
+                    if !s.in_band || s.phi >= 0.0 || norm.is_nan() || norm <= 1e-12 {
+                        continue;
+                    }
+                    contacts.push(Contact {
+                        body: ida.0 as usize,
+                        other: bo.body.map(|id| id.0 as usize),
+                        other_boundary: o,
+                        x,
+                        n: s.grad_phi / norm,
+                        depth: -s.phi / norm,
+                        total: 0.0,
+                    });
+                }
+            }
+        }
+        if contacts.is_empty() {
+            return;
+        }
+        let mu = self.params.contact_friction;
+        for _ in 0..8 {
+            for c in &mut contacts {
+                let va = self.bodies[c.body].velocity_at(&c.x);
+                let vb = match c.other {
+                    Some(o) => self.bodies[o].velocity_at(&c.x),
+                    None => self.boundaries[c.other_boundary].velocity_at(&c.x),
+                };
+                let rel = va - vb;
+                let k = self.bodies[c.body].inverse_mass_along(&c.x, &c.n)
+                    + c.other
+                        .map_or(0.0, |o| self.bodies[o].inverse_mass_along(&c.x, &c.n));
+                if k <= 0.0 {
+                    continue;
+                }
+                let target = 0.2 * c.depth / dt;
+                // Accumulated impulses stay non-negative.
+                let lambda = ((target - rel.dot(&c.n)) / k).max(-c.total);
+                c.total += lambda;
+                let mut j = c.n * lambda;
+                // Friction against the tangential slip, at most µ times the normal impulse.
+                let t = rel - c.n * rel.dot(&c.n);
+                let tn = t.norm();
+                if tn > 1e-12 && c.total > 0.0 {
+                    let dir = t / tn;
+                    let kt = self.bodies[c.body].inverse_mass_along(&c.x, &dir)
+                        + c.other
+                            .map_or(0.0, |o| self.bodies[o].inverse_mass_along(&c.x, &dir));
+                    if kt > 0.0 {
+                        j -= dir * (tn / kt).min(mu * c.total);
+                    }
+                }
+                self.bodies[c.body].apply_impulse_at(&j, &c.x);
+                if let Some(o) = c.other {
+                    self.bodies[o].apply_impulse_at(&-j, &c.x);
+                }
+            }
+        }
     }
 
     /// Boundary lookups (and projection out of boundaries), neighbourhoods (with the z-order
@@ -645,7 +995,7 @@ impl Dfsph {
         } else {
             self.lookup_and_project()
         };
-        t.factors += start.elapsed().as_secs_f64();
+        t.boundary += start.elapsed().as_secs_f64();
         let start = Instant::now();
         let search = |x: &[Vector3<f64>], r: f64| {
             let pos: Vec<[f64; 3]> = x.iter().map(|v| [v.x, v.y, v.z]).collect();
@@ -753,12 +1103,21 @@ impl Dfsph {
     /// The time step from the CFL condition.
     fn time_step(&self) -> f64 {
         let p = &self.params;
-        let vmax = self
+        let fluid = self
             .particles
             .v
             .iter()
             .map(|v| v.norm())
             .fold(0.0, f64::max);
+        // Bodies: the fastest contact point (their surface), so a body moves less than the
+        // fluid's CFL distance per step too.
+        let vmax = self.bodies.iter().fold(fluid, |m, b| {
+            let (rot, trans) = b.map_pose();
+            b.contact_points
+                .iter()
+                .map(|p| b.velocity_at(&(rot * p + trans)).norm())
+                .fold(m.max(b.linear_velocity.norm()), f64::max)
+        });
         let dt = if vmax > 0.0 {
             p.cfl_factor * 0.4 * 2.0 * p.particle_radius / vmax
         } else {
@@ -879,14 +1238,16 @@ impl Dfsph {
             w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
                 let rho_f = dens[i] - at[i].rho;
                 let xp = x[i] + v[i] * dt;
-                let rho_b: f64 = boundaries
-                    .iter()
-                    .zip(poses)
-                    .map(|(b, (rot, trans))| {
+                let a = &at[i];
+                // Maps are re-sampled at the advected position (boundaries advanced too);
+                // sampled boundaries are extrapolated to first order.
+                let mut rho_b = a.sampled_rho + dt * (v[i].dot(&a.sampled_grad) - a.sampled_rate);
+                for (b, (rot, trans)) in boundaries.iter().zip(poses) {
+                    if b.sampled.is_none() {
                         let local = rot.inverse_transform_vector(&(xp - trans));
-                        b.map.get().density(&Point3::from(local))
-                    })
-                    .sum();
+                        rho_b += b.map.get().density(&Point3::from(local));
+                    }
+                }
                 *r = ((rho_f + dt * *r + rho_b) / rho0 - 1.0).max(0.0);
             });
             let avg = w.rate.iter().sum::<f64>() / n as f64;
@@ -895,6 +1256,9 @@ impl Dfsph {
                 break;
             }
             self.pressure_iteration(&mut w, rho0 / (dt * dt), dt);
+        }
+        if !self.bodies.is_empty() {
+            self.gather_impulses(&w.k_sum, dt);
         }
         self.particles.kappa = self.end_solve(w, warm);
         iter - 1
@@ -929,6 +1293,9 @@ impl Dfsph {
             }
             self.pressure_iteration(&mut w, 1.0 / dt, dt);
         }
+        if !self.bodies.is_empty() {
+            self.gather_impulses(&w.k_sum, dt);
+        }
         self.particles.kappa_v = self.end_solve(w, warm);
         (iter - 1, avg)
     }
@@ -947,22 +1314,33 @@ impl Dfsph {
         let start = Instant::now();
         let dt = self.time_step();
         stats.dt = dt;
+        for body in &mut self.bodies {
+            body.fluid_impulse = Vector3::zeros();
+            body.fluid_angular_impulse = Vector3::zeros();
+        }
         self.non_pressure(dt);
+        self.friction(dt);
         t.non_pressure = start.elapsed().as_secs_f64();
         // 2. Constant-density solver (Algorithm 6.3).
         let start = Instant::now();
         stats.density_iterations = self.solve_density(dt);
         t.density_solver = start.elapsed().as_secs_f64();
-        // 3. Advection (boundaries included), projection, neighbourhoods, densities, factors.
+        // 3. Bodies take the solve's impulses and move (symplectic Euler); the fluid is
+        //    advected; projection, neighbourhoods, densities, factors.
+        let start = Instant::now();
+        for b in &mut self.boundaries {
+            if b.body.is_none() {
+                (b.rotation, b.translation) = b.pose_after(dt);
+            }
+        }
+        self.advance_bodies(dt);
+        t.bodies = start.elapsed().as_secs_f64();
         let v = std::mem::take(&mut self.v);
         self.particles
             .x
             .par_iter_mut()
             .zip(&v)
             .for_each(|(x, vi)| *x += vi * dt);
-        for b in &mut self.boundaries {
-            (b.rotation, b.translation) = b.pose_after(dt);
-        }
         self.v = v;
         self.steps += 1;
         stats.projected = self.update_neighbors_and_factors(&mut t);

@@ -16,6 +16,10 @@
 //! - [`serendipity`]: the 32-node cubic serendipity element (Eq. 7.7–7.8).
 //! - [`dfsph`]: the divergence-free SPH solver (Algorithms 6.1–6.3) on density-map
 //!   boundaries.
+//! - [`particle_boundary`]: particle-sampled boundaries (Akinci et al. 2012), the baseline
+//!   of chapter 7.
+//! - [`rigid_body`]: rigid bodies moved by the fluid (two-way coupling, Sect. 7.5), with
+//!   hinges and contacts.
 //! - [`boundary`]: density-map boundaries: ρB, Φ, their gradients and the boundary volume
 //!   in constant time (chapter 7).
 //!
@@ -47,6 +51,8 @@ pub mod dfsph;
 pub mod kernel;
 pub mod legendre;
 pub mod neighborhood;
+pub mod particle_boundary;
+pub mod rigid_body;
 pub mod sdf;
 pub mod serendipity;
 

@@ -96,6 +96,152 @@ impl CellTable {
     }
 }
 
+/// A fixed point set with radius queries from arbitrary points: the boundary particles of
+/// [`crate::particle_boundary`], stored in their body's frame, so that a moving body never
+/// rebuilds it. Points are sorted by cell (z-order), and a hash table maps each occupied cell
+/// to its run of points.
+///
+/// ```
+/// use seam_runtime::neighborhood::PointGrid;
+/// let g = PointGrid::new(&[[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [1.0, 0.0, 0.0]], 0.5);
+/// let mut found = Vec::new();
+/// g.for_each_within(&[0.1, 0.0, 0.0], |k, _| found.push(k));
+/// found.sort();
+/// assert_eq!(found, vec![0, 1]);
+/// ```
+#[derive(Debug, Clone)]
+pub struct PointGrid {
+    radius: f64,
+    inv: f64,
+    min: [f64; 3],
+    /// Points sorted by cell key, with their original index.
+    sorted: Vec<([f64; 3], u32)>,
+    table: CellTable,
+    /// `starts[c]..starts[c + 1]`: the points of occupied cell `c`.
+    starts: Vec<u32>,
+}
+
+impl std::fmt::Debug for CellTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CellTable")
+            .field("slots", &self.slots.len())
+            .finish()
+    }
+}
+
+impl Clone for CellTable {
+    fn clone(&self) -> Self {
+        CellTable {
+            slots: self.slots.clone(),
+            shift: self.shift,
+        }
+    }
+}
+
+impl PointGrid {
+    /// The grid of `points` (non-finite ones are dropped) for queries of `radius` (> 0).
+    pub fn new(points: &[[f64; 3]], radius: f64) -> PointGrid {
+        let radius = if radius.is_finite() && radius > 0.0 {
+            radius
+        } else {
+            1.0
+        };
+        let finite = |p: &[f64; 3]| p.iter().all(|v| v.is_finite());
+        let mut min = [f64::INFINITY; 3];
+        for p in points.iter().filter(|p| finite(p)) {
+            for a in 0..3 {
+                min[a] = min[a].min(p[a]);
+            }
+        }
+        // One empty cell of margin below the points, so query cells stay non-negative nearby.
+        let min = min.map(|m| if m.is_finite() { m - radius } else { 0.0 });
+        let inv = 1.0 / radius;
+        let key =
+            |p: &[f64; 3]| {
+                morton([0, 1, 2].map(|a| {
+                    (((p[a] - min[a]) * inv).floor() as i64).clamp(0, AXIS_CELLS - 1) as u32
+                }))
+            };
+        let mut keyed: Vec<(u64, u32)> = points
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| finite(p))
+            .map(|(i, p)| (key(p), i as u32))
+            .collect();
+        keyed.sort_unstable();
+        let mut keys = Vec::new();
+        let mut starts = Vec::new();
+        for (pos, &(k, _)) in keyed.iter().enumerate() {
+            if keys.last() != Some(&k) {
+                keys.push(k);
+                starts.push(pos as u32);
+            }
+        }
+        starts.push(keyed.len() as u32);
+        PointGrid {
+            radius,
+            inv,
+            min,
+            sorted: keyed
+                .iter()
+                .map(|&(_, i)| (points[i as usize], i))
+                .collect(),
+            table: CellTable::new(&keys),
+            starts,
+        }
+    }
+
+    /// The query radius.
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.sorted.len()
+    }
+
+    /// `true` without points.
+    pub fn is_empty(&self) -> bool {
+        self.sorted.is_empty()
+    }
+
+    /// Calls `f(index, x − point)` for every point within the radius of `x` (distance
+    /// `< radius`), in a fixed order.
+    #[inline]
+    pub fn for_each_within(&self, x: &[f64; 3], mut f: impl FnMut(usize, [f64; 3])) {
+        if !x.iter().all(|v| v.is_finite()) || self.sorted.is_empty() {
+            return;
+        }
+        let c = [0, 1, 2].map(|a| ((x[a] - self.min[a]) * self.inv).floor() as i64);
+        // Entirely outside the grid's key space (beyond one cell): nothing near.
+        if c.iter().any(|&v| !(-1..=AXIS_CELLS).contains(&v)) {
+            return;
+        }
+        let r2 = self.radius * self.radius;
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let q = [c[0] + dx, c[1] + dy, c[2] + dz];
+                    if q.iter().any(|&v| !(0..AXIS_CELLS).contains(&v)) {
+                        continue;
+                    }
+                    let Some(ci) = self.table.get(morton(q.map(|v| v as u32))) else {
+                        continue;
+                    };
+                    let run = self.starts[ci] as usize..self.starts[ci + 1] as usize;
+                    for &(p, i) in &self.sorted[run] {
+                        let d = [x[0] - p[0], x[1] - p[1], x[2] - p[2]];
+                        if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < r2 {
+                            f(i as usize, d);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Neighbour lists of a particle set for one radius, in compressed-row form.
 #[derive(Debug, Clone, Default)]
 pub struct NeighborSearch {
@@ -384,6 +530,36 @@ mod tests {
             }
             assert!(s.pair_count() > 0);
         }
+    }
+
+    #[test]
+    fn point_grid_equals_brute_force_from_any_query_point() {
+        let mut rnd = lcg(5);
+        let pts: Vec<[f64; 3]> = (0..800)
+            .map(|_| [rnd() * 2.0 - 1.0, rnd(), rnd() * 0.3])
+            .collect();
+        let r = 0.13;
+        let g = PointGrid::new(&pts, r);
+        assert_eq!(g.len(), pts.len());
+        for _ in 0..300 {
+            // Queries inside and well outside the points' box.
+            let q = [rnd() * 4.0 - 2.0, rnd() * 2.0 - 0.5, rnd() * 1.0 - 0.35];
+            let mut got = Vec::new();
+            g.for_each_within(&q, |k, d| {
+                let p = pts[k];
+                assert!((0..3).all(|a| (q[a] - p[a] - d[a]).abs() < 1e-15));
+                got.push(k);
+            });
+            got.sort_unstable();
+            let expected: Vec<usize> = (0..pts.len())
+                .filter(|&k| (0..3).map(|a| (q[a] - pts[k][a]).powi(2)).sum::<f64>() < r * r)
+                .collect();
+            assert_eq!(got, expected, "query {q:?}");
+        }
+        // Degenerate inputs.
+        let empty = PointGrid::new(&[], r);
+        empty.for_each_within(&[0.0; 3], |_, _| panic!("no points"));
+        g.for_each_within(&[f64::NAN, 0.0, 0.0], |_, _| panic!("NaN query"));
     }
 
     #[test]

@@ -148,6 +148,28 @@ pub(crate) fn run_scene(
             }
         ));
     }
+    for (i, k) in sim.boundary_particles.iter().enumerate() {
+        if *k > 0 {
+            say(format!(
+                "boundaries[{i}]: {k} boundary particles (Akinci et al. 2012)"
+            ));
+        }
+    }
+    for (i, b) in sim.solver.boundaries.iter().enumerate() {
+        if let Some(body) = sim.solver.body_of(i) {
+            say(format!(
+                "boundaries[{i}]: rigid body of {:.3} kg, centre of mass {:?}, {} contact points{}",
+                body.mass_properties.mass,
+                body.position.as_slice(),
+                body.contact_points.len(),
+                if b.friction > 0.0 {
+                    format!(", fluid friction µ = {}", b.friction)
+                } else {
+                    String::new()
+                }
+            ));
+        }
+    }
     let n = sim.solver.particles.len();
     say(format!(
         "{n} fluid particles (r_p = {} m){}",
@@ -182,18 +204,24 @@ pub(crate) fn run_scene(
     };
     let mut stats = String::from(STATS_HEADER);
     stats.push('\n');
-    let mut bodies = String::from("frame,time,boundary,tx,ty,tz,qw,qx,qy,qz\n");
+    let mut bodies = String::from("frame,time,boundary,tx,ty,tz,qw,qx,qy,qz,vx,vy,vz,wx,wy,wz\n");
     let log_bodies = |sim: &Simulation, frame: usize, bodies: &mut String| {
         for (i, b) in sim.solver.boundaries.iter().enumerate() {
             let [qw, qx, qy, qz] = quaternion_wxyz(&b.rotation);
-            let t = b.translation;
+            let (t, v, w) = (b.translation, b.linear_velocity, b.angular_velocity);
             let _ = writeln!(
                 bodies,
-                "{frame},{:.6},{i},{},{},{},{qw},{qx},{qy},{qz}",
+                "{frame},{:.6},{i},{},{},{},{qw},{qx},{qy},{qz},{},{},{},{},{},{}",
                 sim.solver.time(),
                 t.x,
                 t.y,
-                t.z
+                t.z,
+                v.x,
+                v.y,
+                v.z,
+                w.x,
+                w.y,
+                w.z
             );
         }
     };
@@ -217,7 +245,7 @@ pub(crate) fn run_scene(
     let (mut steps, mut it_d, mut it_v) = (0usize, 0usize, 0usize);
     let (mut max_err, mut min_phi) = (0.0f64, f64::INFINITY);
     while sim.solver.time() < out.until {
-        let s = sim.solver.step();
+        let s = sim.step();
         steps += 1;
         it_d += s.density_iterations;
         it_v += s.divergence_iterations;
@@ -273,6 +301,8 @@ pub(crate) fn run_scene(
         "scene": scene.name,
         "particles": n,
         "removed_particles": sim.removed_particles,
+        "boundary_model": scene.solver.boundary_model,
+        "boundary_particles": sim.boundary_particles,
         "simulated_seconds": sim.solver.time(),
         "steps": steps,
         "wall_seconds": seconds,

@@ -1,0 +1,276 @@
+//! Moving boundaries (thesis Sect. 7.5–7.6): two-way coupling with rigid bodies, friction,
+//! and the particle-sampled boundaries of Akinci et al. 2012 as the baseline. Every scene is
+//! built from JSON through the same path `seam run` takes.
+
+use nalgebra::Vector3;
+use seam_bake::scene::Scene;
+use seam_bake::simulation::Simulation;
+
+fn simulate(json: &str, cache: &tempfile::TempDir) -> Simulation {
+    let scene = Scene::from_json(json).expect("scene");
+    Simulation::new(&scene, cache.path(), cache.path(), &mut |_, _| {}).expect("prepare")
+}
+
+/// Linear momentum of fluid and bodies, and angular momentum about the origin.
+fn momenta(sim: &Simulation) -> (Vector3<f64>, Vector3<f64>) {
+    let s = &sim.solver;
+    let m = s.mass();
+    let mut p = Vector3::zeros();
+    let mut l = Vector3::zeros();
+    for (x, v) in s.particles.x.iter().zip(&s.particles.v) {
+        p += v * m;
+        l += x.cross(&(v * m));
+    }
+    for b in &s.bodies {
+        p += b.momentum();
+        l += b.angular_momentum(&Vector3::zeros());
+    }
+    (p, l)
+}
+
+#[test]
+fn fluid_and_a_free_body_conserve_momentum_without_gravity() {
+    // A block of fluid thrown at a free, frictional box; nothing else in the world.
+    let json = r#"{
+        "solver": { "particle_radius": 0.025, "gravity": [0, 0, 0], "viscosity": 0 },
+        "fluid": [ { "min": [-0.45, -0.1, -0.1], "max": [-0.2, 0.15, 0.15], "velocity": [2, 0.3, 0] } ],
+        "boundaries": [ {
+            "geometry": { "box": { "half": [0.1, 0.15, 0.15] } },
+            "translation": [0.0, 0.05, 0.03],
+            "rotation": { "axis": [0, 0, 1], "angle": 20 },
+            "friction": 200,
+            "cell_size": 0.05,
+            "motion": { "dynamic": { "density": 1000 } }
+        } ]
+    }"#;
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = simulate(json, &cache);
+    let (p0, l0) = momenta(&sim);
+    let mut hit = 0.0f64;
+    for _ in 0..150 {
+        let s = sim.step();
+        assert_eq!(s.projected, 0, "a projection would inject momentum");
+        hit = hit.max(sim.solver.bodies[0].fluid_impulse.norm());
+    }
+    let (p1, l1) = momenta(&sim);
+    let body = &sim.solver.bodies[0];
+    println!(
+        "P {p0:?} → {p1:?}; L {l0:?} → {l1:?}; body v {:?} ω {:?}; largest impulse per step {hit:.3e}",
+        body.linear_velocity, body.angular_velocity
+    );
+    // The body was hit hard: it moves and turns.
+    assert!(body.linear_velocity.x > 0.05 * p0.x / (body.mass_properties.mass + 1.0));
+    assert!(body.angular_velocity.norm() > 1e-3);
+    // Exchanged exactly: only rounding remains.
+    assert!((p1 - p0).norm() < 1e-9 * p0.norm(), "{p0} → {p1}");
+    assert!(
+        (l1 - l0).norm() < 1e-9 * (l0.norm() + p0.norm()),
+        "{l0} → {l1}"
+    );
+}
+
+/// Immersion depth of a sphere of radius `r` floating with density ratio `s` (< 1): the cap
+/// height `h` with `π h² (3r − h) / 3 = s · 4/3 π r³`, by bisection.
+fn archimedes_depth(r: f64, s: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0, 2.0 * r);
+    for _ in 0..100 {
+        let h = 0.5 * (lo + hi);
+        if h * h * (3.0 * r - h) < 4.0 * s * r.powi(3) {
+            lo = h;
+        } else {
+            hi = h;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The ball scene of Fig. 7.12 at one density: returns the immersion depth averaged over the
+/// last second, the Archimedes depth, and the ball's final height.
+fn floating_ball(density: f64, until: f64, cache: &tempfile::TempDir) -> (f64, f64, f64) {
+    let model = "density_map";
+    let radius = 0.12;
+    let rp: f64 = std::env::var("SEAM_RP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.02);
+    let json = format!(
+        r#"{{
+        "solver": {{ "particle_radius": {rp}, "viscosity": 0.05, "boundary_model": "{model}" }},
+        "fluid": [ {{ "min": [-0.38, 0.02, -0.38], "max": [0.38, 0.38, 0.38] }} ],
+        "boundaries": [
+            {{ "geometry": {{ "box": {{ "half": [0.4, 0.4, 0.4] }} }}, "translation": [0, 0.4, 0],
+               "invert": true, "cell_size": {tank_cell} }},
+            {{ "geometry": {{ "sphere": {{ "radius": {radius} }} }}, "translation": [0, 0.4, 0],
+               "cell_size": {cell},
+               "motion": {{ "dynamic": {{ "density": {density} }} }} }}
+        ]
+    }}"#,
+        cell = 2.0 * rp,
+        tank_cell = 4.0 * rp
+    );
+    let mut sim = simulate(&json, cache);
+    let mut heights = Vec::new();
+    while sim.solver.time() < until {
+        let s = sim.step();
+        assert!(s.kinetic_energy.is_finite());
+        if sim.solver.time() > until - 1.0 {
+            let ball = sim.solver.bodies[0].position;
+            // The free surface away from the ball: the top layer's centres plus r_p.
+            let far: Vec<f64> = sim
+                .solver
+                .particles
+                .x
+                .iter()
+                .filter(|x| (x.x - ball.x).hypot(x.z - ball.z) > radius + 0.1)
+                .map(|x| x.y)
+                .collect();
+            let top = far.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let layer: Vec<f64> = far.iter().copied().filter(|&y| y > top - 0.02).collect();
+            let surface = layer.iter().sum::<f64>() / layer.len() as f64 + 0.02;
+            heights.push(surface - (ball.y - radius));
+        }
+    }
+    let depth = heights.iter().sum::<f64>() / heights.len() as f64;
+    let expected = archimedes_depth(radius, density / 1000.0);
+    println!(
+        "{model}: density {density}: immersion {depth:.4} m, Archimedes {expected:.4} m; ball at {:?}",
+        sim.solver.bodies[0].position.as_slice()
+    );
+    (depth, expected, sim.solver.bodies[0].position.y)
+}
+
+#[test]
+fn a_floating_ball_floats_lower_as_it_gets_denser_and_sinks_past_the_fluid_density() {
+    let cache = tempfile::tempdir().unwrap();
+    let r = 0.08;
+    let mut last = f64::NEG_INFINITY;
+    for density in [250.0, 500.0, 800.0] {
+        let (depth, expected, _) = floating_ball(density, 3.0, &cache);
+        // The density-map ball floats high by less than one support radius at r_p = 0.02
+        // (0.8 r at r_p = 0.01: it converges with resolution; see docs/results/bodies.md).
+        assert!(depth > last, "{density}: {depth} after {last}");
+        assert!(
+            (depth - expected).abs() < 1.5 * r,
+            "{density}: {depth} vs {expected}"
+        );
+        last = depth;
+    }
+    // Much denser than water: it sinks and rests on the floor through its contact points
+    // (at this resolution the fluid near its free surface still carries a ball of 1500).
+    let (_, _, y) = floating_ball(3000.0, 2.0, &cache);
+    assert!(
+        (y - 0.12).abs() < 0.01,
+        "the ball's centre is at {y}, its radius 0.12"
+    );
+}
+
+/// Fluid in the hollow sphere of `rotating_sphere.json` turning at `omega` about x: returns
+/// the fluid's angular momentum about the axis and that of the fluid turning rigidly with it,
+/// and the kinetic energy at the end.
+fn rotating_sphere(friction: f64, model: &str, omega: f64, until: f64) -> (f64, f64, f64) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../assets/scenes/rotating_sphere.json");
+    let mut scene = Scene::load(&path).expect("scene");
+    scene.solver.boundary_model = match model {
+        "particles" => seam_bake::scene::BoundaryModel::Particles,
+        _ => seam_bake::scene::BoundaryModel::DensityMap,
+    };
+    scene.boundaries[0].friction = friction;
+    scene.boundaries[0].cell_size = Some(0.08);
+    scene.boundaries[0].motion = seam_bake::scene::Motion::Animated {
+        linear_velocity: [0.0; 3],
+        angular_velocity: [omega, 0.0, 0.0],
+    };
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim =
+        Simulation::new(&scene, cache.path(), cache.path(), &mut |_, _| {}).expect("prepare");
+    let mut energy = 0.0;
+    while sim.solver.time() < until {
+        energy = sim.step().kinetic_energy;
+    }
+    let s = &sim.solver;
+    let m = s.mass();
+    let (mut l, mut rigid) = (0.0, 0.0);
+    for (x, v) in s.particles.x.iter().zip(&s.particles.v) {
+        l += m * (x.y * v.z - x.z * v.y);
+        rigid += m * omega * (x.y * x.y + x.z * x.z);
+    }
+    (l, rigid, energy)
+}
+
+#[test]
+fn friction_makes_the_fluid_follow_a_rotating_sphere() {
+    let (l0, rigid0, _) = rotating_sphere(0.0, "density_map", 3.0, 1.0);
+    let (l1, rigid1, _) = rotating_sphere(500.0, "density_map", 3.0, 1.0);
+    println!(
+        "angular momentum about the axis: µ = 0: {l0:.4} ({:.3} of rigid), µ = 500: {l1:.4} ({:.3} of rigid)",
+        l0 / rigid0,
+        l1 / rigid1
+    );
+    // Frictionless: the rotation-invariant map does not drag the fluid at all.
+    assert!(l0.abs() < 0.01 * rigid0, "{l0} vs {rigid0}");
+    // With friction it follows (in the sense of the rotation).
+    assert!(
+        l1 > 0.1 * rigid1 && l1 > 10.0 * l0.abs(),
+        "{l1} vs {rigid1}"
+    );
+}
+
+#[test]
+fn a_frictionless_rotating_sphere_leaves_the_fluid_at_rest_only_with_density_maps() {
+    let (_, _, map) = rotating_sphere(0.0, "density_map", 1.0, 2.0);
+    let (_, _, sampled) = rotating_sphere(0.0, "particles", 1.0, 2.0);
+    println!("kinetic energy after 2 s: density map {map:.3e} J, sampled boundary {sampled:.3e} J");
+    assert!(map < 0.5 * sampled, "{map} vs {sampled}");
+}
+
+#[test]
+#[ignore]
+fn probe_buoyancy_of_a_held_ball() {
+    let rp: f64 = std::env::var("SEAM_RP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.02);
+    let y: f64 = std::env::var("SEAM_Y")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.14);
+    let json = format!(
+        r#"{{
+        "solver": {{ "particle_radius": {rp}, "viscosity": 0.05 }},
+        "fluid": [ {{ "min": [-0.38, 0.02, -0.38], "max": [0.38, 0.38, 0.38] }} ],
+        "boundaries": [
+            {{ "geometry": {{ "box": {{ "half": [0.4, 0.4, 0.4] }} }}, "translation": [0, 0.4, 0],
+               "invert": true, "cell_size": {c2} }},
+            {{ "geometry": {{ "sphere": {{ "radius": 0.12 }} }}, "translation": [0, {y}, 0],
+               "cell_size": {c1}, "motion": {{ "dynamic": {{ "density": 1000, "joint": "fixed" }} }} }}
+        ] }}"#,
+        c1 = 2.0 * rp,
+        c2 = 4.0 * rp
+    );
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = simulate(&json, &cache);
+    let (mut j, mut t0) = (Vector3::zeros(), None);
+    while sim.solver.time() < 2.5 {
+        sim.step();
+        if sim.solver.time() > 1.5 {
+            t0.get_or_insert(sim.solver.time());
+            j += sim.solver.bodies[0].fluid_impulse;
+        }
+    }
+    let f = j / (sim.solver.time() - t0.unwrap_or(0.0));
+    let top = sim
+        .solver
+        .particles
+        .x
+        .iter()
+        .filter(|x| x.x.hypot(x.z) > 0.25)
+        .map(|x| x.y)
+        .fold(f64::MIN, f64::max);
+    let v = 4.0 / 3.0 * std::f64::consts::PI * 0.12f64.powi(3);
+    println!(
+        "mean fluid force {f:?} N; ρ0 g V = {:.3} N; surface ≈ {:.4}",
+        1000.0 * 9.81 * v,
+        top + rp
+    );
+}
