@@ -50,7 +50,7 @@ fn step(c: &mut Criterion) {
                 let s = sim.step();
                 let t = s.timings;
                 p.0.neighborhood += t.neighborhood;
-                p.0.factors += t.factors;
+                p.0.factors += t.factors + t.boundary;
                 p.0.non_pressure += t.non_pressure;
                 p.0.density_solver += t.density_solver;
                 p.0.divergence_solver += t.divergence_solver;

@@ -46,7 +46,7 @@ fn simulate(scene: &Scene, dir: &Path, seconds: f64) -> Res<Outcome> {
         let t = s.timings;
         for (a, b) in timings.iter_mut().zip([
             t.neighborhood,
-            t.factors,
+            t.boundary + t.factors,
             t.non_pressure,
             t.density_solver,
             t.divergence_solver,
