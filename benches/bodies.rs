@@ -22,7 +22,10 @@ fn obstacle(model: BoundaryModel) -> Option<Simulation> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = root.join("assets/scenes");
     let mut scene = Scene::load(dir.join("obstacle.json")).expect("obstacle.json");
-    if !dir.join("../../../shared/assets/meshes/dragon.obj").exists() {
+    if !dir
+        .join("../../../shared/assets/meshes/dragon.obj")
+        .exists()
+    {
         eprintln!("skipping: ../shared/assets/meshes/dragon.obj is absent");
         return None;
     }
@@ -84,7 +87,13 @@ fn lookup(c: &mut Criterion) {
         return;
     };
     let dragon = &sim.solver.boundaries[1];
-    let points: Vec<Point3<f64>> = sim.solver.particles.x.iter().map(|x| Point3::from(*x)).collect();
+    let points: Vec<Point3<f64>> = sim
+        .solver
+        .particles
+        .x
+        .iter()
+        .map(|x| Point3::from(*x))
+        .collect();
     let map = dragon.map.get();
     let (rot, trans) = (dragon.rotation, dragon.translation);
     // The same placement expressed as a moving body's pose: a rotation by a tiny angle and

@@ -15,9 +15,15 @@ fn scenes_dir() -> PathBuf {
 
 /// Runs `name` for `until` simulated seconds; returns the particle count.
 fn run(name: &str, until: f64, cache: &Path) -> usize {
+    run_scene(name, until, cache, true).solver.particles.len()
+}
+
+/// Runs `name` for `until` simulated seconds, checking every step; returns the simulation.
+/// With `coarse`, maps are baked with cells of size r.
+fn run_scene(name: &str, until: f64, cache: &Path, coarse: bool) -> Simulation {
     let mut scene = Scene::load(scenes_dir().join(name)).expect("scene");
     let r = scene.support_radius();
-    for b in &mut scene.boundaries {
+    for b in scene.boundaries.iter_mut().filter(|_| coarse) {
         b.cell_size = Some(r);
     }
     let mut sim = Simulation::new(&scene, &scenes_dir(), cache, &mut |_, _| {}).expect("prepare");
@@ -52,7 +58,100 @@ fn run(name: &str, until: f64, cache: &Path) -> usize {
         .map(|x| x.x)
         .fold(f64::MIN, f64::max);
     println!("{name}: {n} particles, {steps} steps, min Φ {min_phi:.4}, front at x = {reach:.2}");
-    n
+    sim
+}
+
+#[test]
+fn water_wheels_turn_on_their_hinges() {
+    let cache = tempfile::tempdir().unwrap();
+    let sim = run_scene("water_wheels.json", 1.2, cache.path(), true);
+    let first = sim.solver.body_of(1).expect("the first wheel");
+    println!("first wheel: ω = {:?}", first.angular_velocity.as_slice());
+    // The flow from the left turns the first wheel clockwise about z, on its hinge.
+    assert!(
+        first.angular_velocity.z < -0.1,
+        "{:?}",
+        first.angular_velocity
+    );
+    assert!(first.angular_velocity.x.abs() < 1e-9 && first.angular_velocity.y.abs() < 1e-9);
+    // Its centre of mass (on the axis up to the grid integration's error) stays there.
+    assert!((first.position - nalgebra::Vector3::new(-0.2, 0.23, 0.0)).norm() < 2e-3);
+}
+
+#[test]
+fn hollow_spheres_roll_down_the_slope_with_their_fluid_inside() {
+    let cache = tempfile::tempdir().unwrap();
+    let scene = Scene::load(scenes_dir().join("hollow_spheres_friction.json")).unwrap();
+    let start: Vec<f64> = scene.boundaries[1..]
+        .iter()
+        .map(|b| b.translation[0])
+        .collect();
+    // Cells of r/2 as shipped: with cells of r the thin shells' fields are too coarse.
+    let sim = run_scene("hollow_spheres_friction.json", 1.0, cache.path(), false);
+    for (k, x0) in start.iter().enumerate() {
+        let body = sim.solver.body_of(k + 1).expect("a sphere");
+        println!(
+            "sphere {k}: x {x0:.3} → {:.3}, ω_z {:.2}",
+            body.position.x, body.angular_velocity.z
+        );
+        // Down the slope (+x), rolling (clockwise about z), resting on the floor's surface.
+        assert!(
+            body.position.x > x0 + 0.05,
+            "sphere {k} at {:?}",
+            body.position
+        );
+        assert!(
+            body.angular_velocity.z < -0.2,
+            "sphere {k}: ω {:?}",
+            body.angular_velocity
+        );
+        // Every particle is still inside its sphere.
+    }
+    // The fluid's angular momentum about its sphere's centre (z, velocities relative to the
+    // centre's): friction makes it follow
+    // the rolling (Fig. 7.11), without friction it stays at the bottom.
+    let m = sim.solver.mass();
+    let l: Vec<f64> = (1..4)
+        .map(|b| {
+            let body = sim.solver.body_of(b).expect("a sphere");
+            let (c, vc) = (body.position, body.linear_velocity);
+            sim.solver
+                .particles
+                .x
+                .iter()
+                .zip(&sim.solver.particles.v)
+                .filter(|(x, _)| (*x - c).norm() < 0.2)
+                .map(|(x, v)| m * ((x.x - c.x) * (v.y - vc.y) - (x.y - c.y) * (v.x - vc.x)))
+                .sum()
+        })
+        .collect();
+    println!(
+        "fluid angular momentum about each centre: µ = 0: {:.4}, 250: {:.4}, 500: {:.4}",
+        l[0], l[1], l[2]
+    );
+    assert!(
+        l[2] < l[1] && l[1] < l[0],
+        "more friction, more rotation with the sphere: {l:?}"
+    );
+    for x in &sim.solver.particles.x {
+        let inside = (1..4).any(|b| {
+            let body = sim.solver.body_of(b).expect("a sphere");
+            (x - body.position).norm() < 0.2
+        });
+        assert!(inside, "a particle escaped: {x:?}");
+    }
+}
+
+#[test]
+fn body_scenes_keep_particles_out_of_every_boundary() {
+    let cache = tempfile::tempdir().unwrap();
+    for (name, until) in [
+        ("floating_ball.json", 0.6),
+        ("rotating_sphere.json", 0.6),
+        ("inclined_plane.json", 0.5),
+    ] {
+        run(name, until, cache.path());
+    }
 }
 
 #[test]

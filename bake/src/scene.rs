@@ -300,8 +300,9 @@ pub enum Motion {
         /// Density of the body's material (kg/m³).
         density: f64,
         /// Wall thickness (m) of a hollow body (`invert: true`): its solid is the shell
-        /// between the surface and this far outside it. Default the support radius 4 r_p, so
-        /// fluid inside never sees boundaries outside.
+        /// between the surface and this far outside it. Default twice the support radius,
+        /// 8 r_p: a density map's ρ_B reaches 2r from its surface (γ of Eq. 7.6 spans r, the
+        /// kernel another r), so fluid inside never sees the boundaries outside.
         #[serde(default)]
         wall: Option<f64>,
         /// Initial velocity of the centre of mass (m/s).

@@ -174,7 +174,7 @@ impl Simulation {
                     (if invert { -raw } else { raw }) - thickness
                 };
                 let wall = match spec.motion {
-                    Motion::Dynamic { wall, .. } => wall.unwrap_or(4.0 * rp),
+                    Motion::Dynamic { wall, .. } => wall.unwrap_or(8.0 * rp),
                     _ => 0.0,
                 };
                 let pad = thickness.abs() + wall + 4.0 * rp;
@@ -225,7 +225,7 @@ impl Simulation {
             } = &spec.motion
             {
                 let (phi, bounds) = fluid_phi.as_ref().ok_or_else(needs_geometry)?;
-                let wall = wall.unwrap_or(4.0 * rp);
+                let wall = wall.unwrap_or(8.0 * rp);
                 let mass = match (spec.geometry.shape(), invert) {
                     (Some(Shape::Sphere { radius }), false) => {
                         MassProperties::sphere(radius + thickness, *density)
@@ -317,10 +317,15 @@ impl Simulation {
         // A body placed into fluid would start with the compressed layer at its surface and be
         // flung out by the first pressure solve: around bodies, particles closer than the
         // rest distance r/2 go too.
-        let dynamic: Vec<bool> = scene
+        // A hollow body's solid is only its wall: beyond it (Φ < −wall) lies the outside.
+        let dynamic: Vec<Option<f64>> = scene
             .boundaries
             .iter()
-            .map(|b| matches!(b.motion, Motion::Dynamic { .. }))
+            .map(|b| match b.motion {
+                Motion::Dynamic { wall, .. } if b.invert => Some(wall.unwrap_or(8.0 * rp)),
+                Motion::Dynamic { .. } => Some(f64::INFINITY),
+                _ => None,
+            })
             .collect();
         let clearance = 0.5 * scene.support_radius();
         particles.retain(|x| {
@@ -332,7 +337,10 @@ impl Simulation {
                     Some((d, thickness, invert)) => {
                         let raw = d.distance(local(b, x).coords.into());
                         let phi = if *invert { -raw } else { raw } - thickness;
-                        phi >= if *dynamic { clearance } else { 0.0 }
+                        match dynamic {
+                            Some(wall) => phi >= clearance || phi <= -wall - clearance,
+                            None => phi >= 0.0,
+                        }
                     }
                     // A prebaked map: the solver projects particles inside its band.
                     None => true,

@@ -42,7 +42,10 @@ fn prepare(scene: &Scene) -> Res<Simulation> {
 
 /// One particle on the inclined plane: (distance along the slope, height above it) samples,
 /// and the RMS normal velocity while sliding.
-fn slide(model: BoundaryModel, spacing: Option<f64>) -> Res<(Vec<(f64, f64)>, f64, usize)> {
+/// A slide: (distance along the slope, height) per step, RMS normal velocity, boundary particles.
+type Slide = (Vec<(f64, f64)>, f64, usize);
+
+fn slide(model: BoundaryModel, spacing: Option<f64>) -> Res<Slide> {
     let angle = 20f64.to_radians();
     let (t, n) = (
         Vector3::new(angle.cos(), angle.sin(), 0.0),
@@ -68,7 +71,7 @@ fn slide(model: BoundaryModel, spacing: Option<f64>) -> Res<(Vec<(f64, f64)>, f6
     let boundary_particles = sim.boundary_particles[0];
     let mut path = Vec::new();
     let (mut sum, mut count) = (0.0, 0usize);
-    while sim.solver.time() < 0.7 {
+    while sim.solver.time() < 0.8 {
         sim.step();
         let x = sim.solver.particles.x[0];
         let v = sim.solver.particles.v[0];
@@ -77,7 +80,8 @@ fn slide(model: BoundaryModel, spacing: Option<f64>) -> Res<(Vec<(f64, f64)>, f6
             break;
         }
         path.push((0.5 - along, x.dot(&n) - 0.05));
-        if sim.solver.time() > 0.15 {
+        // After the landing bounces (they die out by 0.45 s on the map).
+        if sim.solver.time() > 0.5 {
             sum += v.dot(&n).powi(2);
             count += 1;
         }
@@ -88,30 +92,45 @@ fn slide(model: BoundaryModel, spacing: Option<f64>) -> Res<(Vec<(f64, f64)>, f6
 fn inclined() -> Res {
     let r = 0.1;
     let mut curves = Vec::new();
-    println!("| boundary | boundary particles | RMS normal velocity while sliding (m/s) | height range after landing (mm) |");
+    println!(
+        "| boundary | boundary particles | RMS normal velocity after 0.5 s (m/s) | height range over the last quarter of the slide (mm) |"
+    );
     println!("|---|---|---|---|");
     for (name, model, spacing) in [
         ("density map (cell r/4)", BoundaryModel::DensityMap, None),
-        ("particles, spacing 0.25 r", BoundaryModel::Particles, Some(0.25 * r)),
-        ("particles, spacing 0.125 r", BoundaryModel::Particles, Some(0.125 * r)),
-        ("particles, spacing 0.0625 r", BoundaryModel::Particles, Some(0.0625 * r)),
+        (
+            "particles, spacing 0.25 r",
+            BoundaryModel::Particles,
+            Some(0.25 * r),
+        ),
+        (
+            "particles, spacing 0.125 r",
+            BoundaryModel::Particles,
+            Some(0.125 * r),
+        ),
+        (
+            "particles, spacing 0.0625 r",
+            BoundaryModel::Particles,
+            Some(0.0625 * r),
+        ),
     ] {
         let (path, rms, k) = slide(model, spacing)?;
-        let after: Vec<f64> = path.iter().filter(|p| p.0 > 0.2).map(|p| p.1).collect();
+        // Samples after 0.5 s: the path has one entry per step; take the slide's last part.
+        let after: Vec<f64> = path.iter().skip(path.len() * 3 / 4).map(|p| p.1).collect();
         let (lo, hi) = after
             .iter()
             .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
-        println!(
-            "| {name} | {k} | {rms:.2e} | {:.2} |",
-            (hi - lo) * 1e3
-        );
+        println!("| {name} | {k} | {rms:.2e} | {:.2} |", (hi - lo) * 1e3);
         curves.push((name, path));
     }
     let out = "docs/results/inclined-plane.png";
     let root = BitMapBackend::new(out, (900, 520)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption("One particle sliding down a 20° plane (r = 0.1 m)", ("sans-serif", 22))
+        .caption(
+            "One particle sliding down a 20° plane (r = 0.1 m)",
+            ("sans-serif", 22),
+        )
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
@@ -138,7 +157,9 @@ fn inclined() -> Res {
 }
 
 fn rotating() -> Res {
-    println!("| t (s) | kinetic energy, density map (J) | kinetic energy, boundary particles (J) |");
+    println!(
+        "| t (s) | kinetic energy, density map (J) | kinetic energy, boundary particles (J) |"
+    );
     println!("|---|---|---|");
     let mut runs = Vec::new();
     for model in [BoundaryModel::DensityMap, BoundaryModel::Particles] {
@@ -226,7 +247,11 @@ fn report(density: f64, w: (f64, f64, usize), radius: f64) {
         "sinks".into()
     };
     let n = w.2 as f64;
-    println!("| {density} | {:.4} | {:.4} | {expected} |", w.0 / n, w.1 / n);
+    println!(
+        "| {density} | {:.4} | {:.4} | {expected} |",
+        w.0 / n,
+        w.1 / n
+    );
 }
 
 fn run_scene(name: &str) -> Res {
@@ -235,7 +260,7 @@ fn run_scene(name: &str) -> Res {
     let start = Instant::now();
     let mut steps = 0;
     let mut min_phi = f64::INFINITY;
-    let mut report = |sim: &Simulation| {
+    let report = |sim: &Simulation| {
         let mut cells = Vec::new();
         for (i, b) in sim.solver.boundaries.iter().enumerate() {
             if let Some(body) = sim.solver.body_of(i) {
@@ -275,6 +300,7 @@ fn run_scene(name: &str) -> Res {
 }
 
 fn main() -> Res {
+    seam_benches::register_plot_font()?;
     let what = std::env::args().nth(1).unwrap_or_else(|| "inclined".into());
     std::fs::create_dir_all(Path::new("docs/results"))?;
     match what.as_str() {
@@ -285,6 +311,9 @@ fn main() -> Res {
             run_scene("water_wheels.json")?;
             run_scene("hollow_spheres_friction.json")
         }
-        other => Err(format!("unknown experiment {other}: inclined | rotating | floating | scenes").into()),
+        other => Err(format!(
+            "unknown experiment {other}: inclined | rotating | floating | scenes"
+        )
+        .into()),
     }
 }
