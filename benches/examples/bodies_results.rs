@@ -187,29 +187,33 @@ fn floating() -> Res {
     let scene = Scene::load(scenes().join("floating_ball.json"))?;
     let mut sim = prepare(&scene)?;
     let radius = 0.12;
-    println!("| ball density | centre height (m) | immersion (m) | Archimedes (m) |");
+    // The map's buffer: the fluid sees the ball as a sphere of R + r/2 (docs/results/bodies.md).
+    let effective = radius + 2.0 * scene.solver.particle_radius;
+    println!(
+        "| ball density | centre height (m) | immersion of the R + r/2 sphere (m) | Archimedes for it (m) |"
+    );
     println!("|---|---|---|---|");
     let mut window = (0.0, 0.0, 0usize);
     let mut period = 0;
-    let densities = [100.0, 200.0, 400.0, 800.0, 1600.0];
+    let densities = [100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0];
     while sim.solver.time() < scene.output.until {
         sim.step();
         let t = sim.solver.time();
         let p = (t / 3.0).floor() as usize;
         if p != period {
-            report(densities[period.min(4)], window, radius);
+            report(densities[period.min(5)], window, radius, effective);
             window = (0.0, 0.0, 0);
             period = p;
         }
         if t - 3.0 * p as f64 > 2.0 {
             let ball = sim.solver.bodies[0].position;
-            let surface = free_surface(&sim, &ball, radius);
+            let surface = free_surface(&sim, &ball, effective);
             window.0 += ball.y;
-            window.1 += surface - (ball.y - radius);
+            window.1 += surface - (ball.y - effective);
             window.2 += 1;
         }
     }
-    report(densities[period.min(4)], window, radius);
+    report(densities[period.min(5)], window, radius, effective);
     Ok(())
 }
 
@@ -227,11 +231,11 @@ fn free_surface(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
     layer.iter().sum::<f64>() / layer.len().max(1) as f64 + 0.02
 }
 
-fn report(density: f64, w: (f64, f64, usize), radius: f64) {
+fn report(density: f64, w: (f64, f64, usize), ball: f64, radius: f64) {
     if w.2 == 0 {
         return;
     }
-    let s = density / 1000.0;
+    let s = density / 1000.0 * (ball / radius).powi(3);
     let expected = if s < 1.0 {
         let (mut lo, mut hi) = (0.0, 2.0 * radius);
         for _ in 0..100 {

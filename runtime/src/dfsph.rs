@@ -813,12 +813,21 @@ impl Dfsph {
                 j += pj;
                 l += pl;
             }
-            let body = &mut self.bodies[id.0 as usize];
-            body.fluid_impulse += j;
-            body.fluid_angular_impulse += l;
-            body.apply_impulse(&j, &l);
-            self.sync_boundary(b);
+            self.give_impulse(b, &j, &l);
         }
+    }
+
+    /// Gives boundary `b`'s body (if any) the impulse `j` and angular impulse `l` (about its
+    /// centre of mass) from the fluid, and moves the boundary with the new velocities.
+    fn give_impulse(&mut self, b: usize, j: &Vector3<f64>, l: &Vector3<f64>) {
+        let Some(id) = self.boundaries[b].body else {
+            return;
+        };
+        let body = &mut self.bodies[id.0 as usize];
+        body.fluid_impulse += j;
+        body.fluid_angular_impulse += l;
+        body.apply_impulse(j, l);
+        self.sync_boundary(b);
     }
 
     /// The Coulomb-like friction of Sect. 7.5 on the predicted velocities `self.v`, for every
@@ -871,13 +880,7 @@ impl Dfsph {
                 j += ji;
                 l += (self.particles.x[i] - c).cross(&ji);
             }
-            if let Some(id) = self.boundaries[b].body {
-                let body = &mut self.bodies[id.0 as usize];
-                body.fluid_impulse += j;
-                body.fluid_angular_impulse += l;
-                body.apply_impulse(&j, &l);
-                self.sync_boundary(b);
-            }
+            self.give_impulse(b, &j, &l);
         }
     }
 
