@@ -235,3 +235,44 @@ fn a_frictionless_rotating_sphere_leaves_the_fluid_at_rest_only_with_density_map
     println!("kinetic energy after 2 s: density map {map:.3e} J, sampled boundary {sampled:.3e} J");
     assert!(map < 0.5 * sampled, "{map} vs {sampled}");
 }
+
+#[test]
+fn coupled_runs_are_identical_for_one_and_two_threads() {
+    // The floating ball with friction, sampled boundaries and a free body: every sum over
+    // particles that reaches a body runs in particle order.
+    let json = r#"{
+        "solver": { "particle_radius": 0.025, "boundary_model": "particles" },
+        "fluid": [ { "min": [-0.3, 0.02, -0.3], "max": [0.3, 0.3, 0.3] } ],
+        "boundaries": [
+            { "geometry": { "box": { "half": [0.35, 0.35, 0.35] } }, "translation": [0, 0.35, 0],
+              "invert": true, "cell_size": 0.1 },
+            { "geometry": { "sphere": { "radius": 0.1 } }, "translation": [0.05, 0.33, 0],
+              "cell_size": 0.05, "friction": 100,
+              "motion": { "dynamic": { "density": 600, "angular_velocity": [0, 0, 2] } } }
+        ]
+    }"#;
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let cache = tempfile::tempdir().unwrap();
+            let mut sim = simulate(json, &cache);
+            for _ in 0..60 {
+                sim.step();
+            }
+            let b = &sim.solver.bodies[0];
+            (
+                b.position,
+                b.rotation,
+                b.linear_velocity,
+                b.angular_velocity,
+                sim.solver.particles.x.clone(),
+            )
+        })
+    };
+    let (one, two) = (run(1), run(2));
+    assert!(one.2.norm() > 0.0, "the body moved");
+    assert_eq!(one, two);
+}
