@@ -158,7 +158,7 @@ fn inclined() -> Res {
 
 fn rotating() -> Res {
     println!(
-        "| t (s) | kinetic energy, density map (J) | kinetic energy, boundary particles (J) |"
+        "| t (s) | kinetic energy inside the sphere, density map (J) | the same, boundary particles (J) |"
     );
     println!("|---|---|---|");
     let mut runs = Vec::new();
@@ -169,16 +169,30 @@ fn rotating() -> Res {
         let mut samples = Vec::new();
         let mut next = 0.5;
         while sim.solver.time() < scene.output.until {
-            let s = sim.step();
+            sim.step();
             if sim.solver.time() >= next {
-                samples.push((next, s.kinetic_energy));
+                // Inside the sphere only: a particle that slipped through a sampled wall
+                // falls freely and would dominate the sum.
+                let s = &sim.solver;
+                let (mut e, mut out) = (0.0, 0);
+                for (x, v) in s.particles.x.iter().zip(&s.particles.v) {
+                    if x.norm() < 0.5 {
+                        e += 0.5 * s.mass() * v.norm_squared();
+                    } else {
+                        out += 1;
+                    }
+                }
+                samples.push((next, e, out));
                 next += 0.5;
             }
         }
         runs.push(samples);
     }
     for (a, b) in runs[0].iter().zip(&runs[1]) {
-        println!("| {:.1} | {:.3e} | {:.3e} |", a.0, a.1, b.1);
+        println!(
+            "| {:.1} | {:.3e} | {:.3e} ({} escaped) |",
+            a.0, a.1, b.1, b.2
+        );
     }
     Ok(())
 }
