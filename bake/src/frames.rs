@@ -23,7 +23,10 @@ use vtkio::model::{
     Attribute, Attributes, ByteOrder, DataSet, PolyDataPiece, Version, VertexNumbers, Vtk,
 };
 
-/// Writes `bytes` through `f` to a temporary file next to `path`, then renames it to `path`.
+/// Writes a file through `f` atomically: a temporary file next to `path`, readable by all
+/// (mode 0644, as assets are), synced, then renamed to `path`; on error nothing is left
+/// behind. Every non-container output of seam-bake (frames, images, meshes, recordings, scene
+/// files, man pages) goes through here.
 pub fn write_atomic(
     path: &Path,
     f: impl FnOnce(&mut BufWriter<&mut File>) -> io::Result<()>,
@@ -32,12 +35,22 @@ pub fn write_atomic(
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".seam-")
+        .suffix(".tmp")
+        .tempfile_in(dir)?;
     {
         let mut w = BufWriter::new(tmp.as_file_mut());
         f(&mut w)?;
         w.flush()?;
     }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        tmp.as_file()
+            .set_permissions(std::fs::Permissions::from_mode(0o644))?;
+    }
+    tmp.as_file().sync_all()?;
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
 }

@@ -196,24 +196,15 @@ impl TriangleMesh {
     /// Writes the mesh as Wavefront OBJ (through a temporary file, then renamed).
     pub fn write_obj(&self, path: impl AsRef<Path>) -> std::io::Result<()> {
         use std::io::Write;
-        let path = path.as_ref();
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
-        {
-            let mut w = std::io::BufWriter::new(tmp.as_file_mut());
+        crate::frames::write_atomic(path.as_ref(), |w| {
             for v in &self.vertices {
                 writeln!(w, "v {} {} {}", v[0], v[1], v[2])?;
             }
             for t in &self.triangles {
                 writeln!(w, "f {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
             }
-            w.flush()?;
-        }
-        tmp.persist(path).map_err(|e| e.error)?;
-        Ok(())
+            Ok(())
+        })
     }
 
     /// The corners of triangle `t`, `None` if it names a missing vertex.
