@@ -124,24 +124,7 @@ impl Image {
     /// all (mode 0644, as assets are), synced, then renamed to `path`.
     pub fn write_png(&self, path: &Path) -> io::Result<()> {
         let bytes = self.to_png()?;
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let mut tmp = tempfile::Builder::new()
-            .prefix(".seam-")
-            .suffix(".tmp")
-            .tempfile_in(dir)?;
-        tmp.as_file_mut().write_all(&bytes)?;
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            tmp.as_file()
-                .set_permissions(std::fs::Permissions::from_mode(0o644))?;
-        }
-        tmp.as_file().sync_all()?;
-        tmp.persist(path).map_err(|e| e.error)?;
-        Ok(())
+        crate::frames::write_atomic(path, |w| w.write_all(&bytes))
     }
 }
 
