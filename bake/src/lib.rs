@@ -44,6 +44,9 @@ pub mod frames;
 pub mod grid;
 pub mod hp_fit;
 pub mod inspect;
+#[cfg(feature = "rerun")]
+pub mod inspect_rerun;
+pub mod inspect_scene;
 pub mod isosurface_stuffing;
 pub mod mass_properties;
 pub mod mesh;

@@ -3,14 +3,14 @@
 //! input.
 
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Output;
 
 use image::RgbImage;
 use serde_json::Value;
 
 mod common;
-use common::{seam, seam_in, text};
+use common::{cube, seam, seam_in, text};
 
 fn ok(out: &Output) -> String {
     assert!(
@@ -50,18 +50,6 @@ const GREY: [u8; 3] = [128, 128, 128];
 
 fn count(img: &RgbImage, colour: [u8; 3]) -> usize {
     img.pixels().filter(|p| p.0 == colour).count()
-}
-
-/// A closed, outward-oriented cube of side 1 centred at the origin.
-const CUBE_OBJ: &str = "v -0.5 -0.5 -0.5\nv 0.5 -0.5 -0.5\nv 0.5 0.5 -0.5\nv -0.5 0.5 -0.5\n\
-v -0.5 -0.5 0.5\nv 0.5 -0.5 0.5\nv 0.5 0.5 0.5\nv -0.5 0.5 0.5\n\
-f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 4 8 7\nf 4 7 3\nf 1 5 8\nf 1 8 4\n\
-f 2 3 7\nf 2 7 6\n";
-
-fn cube(dir: &Path) -> PathBuf {
-    let mesh = dir.join("cube.obj");
-    std::fs::write(&mesh, CUBE_OBJ).unwrap();
-    mesh
 }
 
 #[test]
@@ -383,6 +371,28 @@ fn tet_mesh_slices_histogram_and_bad_input() {
         assert_eq!(out.status.code(), Some(2), "{bad:?}");
     }
     assert!(!d.join("bad").exists());
+
+    // Neither --png nor -o, or --mesh without -o: usage errors.
+    for bad in [
+        &["inspect", "box.seam"][..],
+        &["inspect", "box.seam", "--png", "bad", "--mesh", "cube.obj"],
+    ] {
+        let out = seam(d, bad);
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+    }
+    assert!(!d.join("bad").exists());
+    // A recording from a seam built without rerun: exit 2, saying how to get one; no file.
+    #[cfg(not(feature = "rerun"))]
+    {
+        let out = seam(d, &["inspect", "box.seam", "-o", "box.rrd"]);
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+        assert!(
+            text(&out.stderr).contains("--features rerun"),
+            "{}",
+            text(&out.stderr)
+        );
+        assert!(!d.join("box.rrd").exists());
+    }
 }
 
 #[test]

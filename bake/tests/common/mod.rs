@@ -3,7 +3,7 @@
 // Each test crate uses the helpers it needs.
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs `seam` with `args` in `dir`, with extra environment variables.
@@ -24,4 +24,16 @@ pub(crate) fn seam(dir: &Path, args: &[&str]) -> Output {
 /// Output bytes as text.
 pub(crate) fn text(o: &[u8]) -> String {
     String::from_utf8_lossy(o).into_owned()
+}
+
+/// A closed, outward-oriented cube of side 1 centred at the origin.
+pub(crate) const CUBE_OBJ: &str = "v -0.5 -0.5 -0.5\nv 0.5 -0.5 -0.5\nv 0.5 0.5 -0.5\nv -0.5 0.5 -0.5\n\
+v -0.5 -0.5 0.5\nv 0.5 -0.5 0.5\nv 0.5 0.5 0.5\nv -0.5 0.5 0.5\n\
+f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 4 8 7\nf 4 7 3\nf 1 5 8\nf 1 8 4\n\
+f 2 3 7\nf 2 7 6\n";
+
+pub(crate) fn cube(dir: &Path) -> PathBuf {
+    let mesh = dir.join("cube.obj");
+    std::fs::write(&mesh, CUBE_OBJ).unwrap();
+    mesh
 }
