@@ -297,6 +297,50 @@ fn obj_problem_line(bytes: &[u8]) -> Option<String> {
     None
 }
 
+/// Where an STL file that `stl_io` rejected goes wrong, for the error message: in an ASCII
+/// file the first line that is not `solid`, `facet normal x y z`, `outer loop`, `vertex x y z`,
+/// `endloop`, `endfacet` or `endsolid`; in a binary file the triangle count of the header
+/// against the file's length.
+fn stl_problem(bytes: &[u8]) -> Option<String> {
+    let ascii = bytes.trim_ascii_start().starts_with(b"solid")
+        && std::str::from_utf8(bytes).is_ok_and(|t| t.lines().any(|l| l.trim() == "outer loop"));
+    if !ascii {
+        if bytes.len() < 84 {
+            return Some(format!(
+                "binary STL: {} bytes, shorter than the 84-byte header",
+                bytes.len()
+            ));
+        }
+        let count = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as u64;
+        let want = 84 + 50 * count;
+        return (bytes.len() as u64 != want).then(|| {
+            format!(
+                "binary STL: the header says {count} triangles ({want} bytes), the file has {} \
+bytes",
+                bytes.len()
+            )
+        });
+    }
+    let text = String::from_utf8_lossy(bytes);
+    let floats =
+        |words: &[&str]| words.len() == 3 && words.iter().all(|w| w.parse::<f32>().is_ok());
+    for (n, line) in text.lines().enumerate() {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let ok = match words.as_slice() {
+            [] => true,
+            ["solid", ..] | ["endsolid", ..] | ["endloop"] | ["endfacet"] | ["outer", "loop"] => {
+                true
+            }
+            ["facet", "normal", rest @ ..] | ["vertex", rest @ ..] => floats(rest),
+            _ => false,
+        };
+        if !ok {
+            return Some(format!("line {}: `{}`", n + 1, line.trim()));
+        }
+    }
+    None
+}
+
 fn load_obj(path: &Path) -> Result<TriangleMesh, MeshError> {
     let file = File::open(path).map_err(io_error(path))?;
     let mut reader = BufReader::new(file);
@@ -345,7 +389,10 @@ fn load_stl(path: &Path) -> Result<TriangleMesh, MeshError> {
     let mesh = stl_io::read_stl(&mut reader).map_err(|e| MeshError::Parse {
         path: path.to_path_buf(),
         format: "STL",
-        problem: e.to_string(),
+        problem: match std::fs::read(path).ok().and_then(|b| stl_problem(&b)) {
+            Some(at) => format!("{e} ({at})"),
+            None => e.to_string(),
+        },
     })?;
     let vertices: Vec<[f64; 3]> = mesh.vertices.iter().map(|v| v.0.map(f64::from)).collect();
     let triangles = checked_triangles(
@@ -445,6 +492,28 @@ mod tests {
 
     const TETRA_OBJ: &str =
         "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+
+    #[test]
+    fn stl_errors_say_where() {
+        let dir = tempfile::tempdir().unwrap();
+        let ascii = "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\n\
+vertex 0 q 0\nendloop\nendfacet\nendsolid t\n";
+        let e = TriangleMesh::load(write(dir.path(), "a.stl", ascii.as_bytes()))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 6: `vertex 0 q 0`"), "{e}");
+        // A binary file cut short: 2 triangles announced, one stored.
+        let mut binary = vec![0u8; 80];
+        binary.extend(2u32.to_le_bytes());
+        binary.extend([0u8; 50]);
+        let e = TriangleMesh::load(write(dir.path(), "b.stl", &binary))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("the header says 2 triangles (184 bytes), the file has 134"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn obj_ply_and_stl_give_the_same_tetrahedron() {
