@@ -52,6 +52,8 @@ pub mod mass_properties;
 pub mod mesh;
 pub mod mesh_check;
 pub mod quadrature;
+#[cfg(feature = "rerun")]
+pub mod run_recording;
 pub mod scene;
 pub mod sdf_bake;
 pub mod shapes;

@@ -118,6 +118,18 @@ fn run_simulates_a_scene_and_refuses_bad_ones_with_exit_2() {
     assert!(points.iter().all(|p| p.iter().all(|v| v.abs() < 0.5)));
     assert!(dir.path().join("out/frames/particles_0001.vtk").is_file());
     assert!(dir.path().join("out/bodies.csv").is_file());
+    // A recording from a seam built without rerun: exit 2 before baking, naming the fix.
+    #[cfg(not(feature = "rerun"))]
+    {
+        let out = seam_in(
+            dir.path(),
+            &[],
+            &["run", &good, "-o", "out3", "--rrd", "x.rrd"],
+        );
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+        assert!(text(&out.stderr).contains("--features rerun"));
+        assert!(!dir.path().join("out3").exists() && !dir.path().join("x.rrd").exists());
+    }
     for (name, text_, expect) in [
         (
             "typo.json",

@@ -322,3 +322,61 @@ fn tet_mesh_recording_and_bad_input() {
     // Not a recording: the decoder's error, not a panic.
     assert!(read_recording(b"not an rrd file").is_err());
 }
+
+#[test]
+fn run_recording_has_particles_boundaries_and_stats_per_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let scene = r#"{
+  "solver": { "particle_radius": 0.025, "dt_max": 0.005 },
+  "fluid": [ { "min": [-0.3, -0.3, -0.3], "max": [0.0, 0.0, 0.0] } ],
+  "boundaries": [ { "geometry": { "box": { "half": [0.5, 0.5, 0.5] } }, "invert": true, "cell_size": 0.1 } ],
+  "output": { "fps": 20, "until": 0.1, "formats": ["ply"] }
+}"#;
+    std::fs::write(d.join("tank.json"), scene).unwrap();
+    let out = ok(&seam(
+        d,
+        &[
+            "run",
+            "tank.json",
+            "-o",
+            "out",
+            "--threads",
+            "1",
+            "--rrd",
+            "tank.rrd",
+        ],
+    ));
+    assert!(out.contains("rerun recording tank.rrd"), "{out}");
+    let e = decode(&d.join("tank.rrd"));
+    let mut want = set(&["fluid/particles", "boundaries/0", "boundaries/0/surface"]);
+    for s in [
+        "density_iterations",
+        "divergence_iterations",
+        "avg_density_error",
+        "kinetic_energy",
+        "min_boundary_distance",
+    ] {
+        want.insert(format!("stats/{s}"));
+    }
+    assert_eq!(paths(&e), want);
+    // Frames at t = 0, 0.05, 0.1: 125 particles each; one transform per frame; statistics
+    // for the frames after a step.
+    assert_eq!(count(&e, "fluid/particles", "Points3D:positions"), 3 * 125);
+    assert_eq!(count(&e, "fluid/particles", "Points3D:colors"), 3 * 125);
+    assert_eq!(count(&e, "boundaries/0", "Transform3D:translation"), 3);
+    assert_eq!(count(&e, "stats/kinetic_energy", "Scalars:scalars"), 2);
+    assert!(count(&e, "boundaries/0/surface", "Mesh3D:triangle_indices") > 100);
+    // The temporary file is gone; a bad --rrd directory fails before simulating.
+    let stray: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(stray.is_empty(), "{stray:?}");
+    let out = seam(
+        d,
+        &["run", "tank.json", "-o", "out2", "--rrd", "no/dir/x.rrd"],
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+}

@@ -85,7 +85,7 @@ pub(crate) fn run(args: &Args) -> CliResult {
         torus.display(),
         scene_path.display()
     );
-    let s = run_scene(&scene, dir, dir, &dir.join("cache"), super::quiet())?;
+    let s = run_scene(&scene, dir, dir, &dir.join("cache"), None, super::quiet())?;
     println!();
     println!(
         "| particles | steps | wall s | particle-steps/s | density it. | divergence it. | worst avg ρ error | min Φ (m) | frames |"

@@ -21,9 +21,13 @@ and simulates the fluid with DFSPH. Writes into DIR:\n  \
 frames/particles_NNNN.vtk (and .ply)  particles per frame (ParaView; splashsurf reads the PLY)\n  \
 stats.csv                           one row per step (iterations, errors, energy, timings)\n  \
 bodies.csv                          boundary transforms per frame\n  \
-summary.json                        totals and averages\n\n\
+summary.json                        totals and averages\n\
+With --rrd OUT.rrd (a seam built with the cargo feature `rerun`), also a rerun recording: \
+fluid/particles coloured by speed, boundaries/I/surface placed by boundaries/I, stats/* per \
+frame (docs/scenes.md).\n\n\
 Examples:\n  seam run assets/scenes/dam_break.json -o out/dam_break\n  \
-seam run assets/scenes/obstacle.json -o out/obstacle --until 1 --fps 30 --threads 2"
+seam run assets/scenes/obstacle.json -o out/obstacle --until 1 --fps 30 --threads 2\n  \
+seam run assets/scenes/dam_break.json --rrd dam_break.rrd && rerun dam_break.rrd"
 )]
 pub(crate) struct Args {
     /// The scene file (JSON).
@@ -43,6 +47,10 @@ pub(crate) struct Args {
     /// Density-map cache directory (default DIR/cache).
     #[arg(long, value_name = "DIR")]
     cache: Option<PathBuf>,
+    /// Also write a rerun recording of the run, one entry per frame (needs a seam built with
+    /// `--features rerun`).
+    #[arg(long, value_name = "OUT.rrd")]
+    rrd: Option<PathBuf>,
 }
 
 /// What a run measured, for the summary and the demo.
@@ -58,6 +66,15 @@ pub(crate) struct RunSummary {
 }
 
 pub(crate) fn run(args: &Args) -> CliResult {
+    if let Some(rrd) = &args.rrd
+        && !cfg!(feature = "rerun")
+    {
+        return Err(Failure::input(anyhow::anyhow!(
+            "this seam was built without rerun recordings, so it cannot write {}; rebuild it \
+with the cargo feature `rerun` (`cargo install --path bake --features rerun`), or drop --rrd",
+            rrd.display()
+        )));
+    }
     let mut scene = Scene::load(&args.scene).map_err(Failure::input)?;
     if let Some(t) = args.until {
         scene.output.until = t;
@@ -86,7 +103,15 @@ pub(crate) fn run(args: &Args) -> CliResult {
         .unwrap_or(Path::new("."))
         .to_path_buf();
     let cache = args.cache.clone().unwrap_or_else(|| output.join("cache"));
-    run_scene(&scene, &scene_dir, &output, &cache, super::quiet()).map(|_| ())
+    run_scene(
+        &scene,
+        &scene_dir,
+        &output,
+        &cache,
+        args.rrd.as_deref(),
+        super::quiet(),
+    )
+    .map(|_| ())
 }
 
 fn io_failure(path: &Path) -> impl Fn(std::io::Error) -> Failure + '_ {
@@ -114,6 +139,7 @@ pub(crate) fn run_scene(
     scene_dir: &Path,
     output: &Path,
     cache: &Path,
+    rrd: Option<&Path>,
     quiet: bool,
 ) -> CliResult<RunSummary> {
     let frames_dir = output.join("frames");
@@ -227,10 +253,17 @@ pub(crate) fn run_scene(
     } else {
         f64::INFINITY
     };
+    let mut recording = match rrd {
+        Some(path) => Some(Recording::create(path, &sim)?),
+        None => None,
+    };
     let mut frame = 0;
     if out.fps > 0.0 {
         write_frame(&sim, frame)?;
         log_bodies(&sim, frame, &mut bodies);
+        if let Some(r) = &mut recording {
+            r.frame(frame, &sim, None)?;
+        }
         frame += 1;
     }
     let running = bar(
@@ -265,6 +298,9 @@ pub(crate) fn run_scene(
         while out.fps > 0.0 && t + 1e-9 >= frame as f64 * frame_dt {
             write_frame(&sim, frame)?;
             log_bodies(&sim, frame, &mut bodies);
+            if let Some(r) = &mut recording {
+                r.frame(frame, &sim, Some(&s))?;
+            }
             frame += 1;
         }
         running.set_position((t / out.until * 1000.0).min(1000.0) as u64);
@@ -284,6 +320,14 @@ pub(crate) fn run_scene(
     };
     write_text("stats.csv", &stats)?;
     write_text("bodies.csv", &bodies)?;
+    if let (Some(r), Some(path)) = (recording, rrd) {
+        let bytes = r.finish()?;
+        say(format!(
+            "rerun recording {} ({:.1} MB)",
+            path.display(),
+            bytes as f64 / 1e6
+        ));
+    }
     let summary = RunSummary {
         steps,
         particles: n,
@@ -329,4 +373,62 @@ pub(crate) fn run_scene(
         frames_dir.display()
     ));
     Ok(summary)
+}
+
+/// The rerun recording of a run (`--rrd`); without the `rerun` feature `run` refuses `--rrd`
+/// before a recording could be made.
+struct Recording {
+    #[cfg(feature = "rerun")]
+    inner: seam_bake::run_recording::RunRecording,
+}
+
+impl Recording {
+    #[cfg(feature = "rerun")]
+    fn create(path: &Path, sim: &Simulation) -> CliResult<Recording> {
+        let inner =
+            seam_bake::run_recording::RunRecording::create(path, &sim.solver, 64).map_err(|e| {
+                Failure::input(anyhow::Error::new(e).context(format!("{}", path.display())))
+            })?;
+        Ok(Recording { inner })
+    }
+
+    #[cfg(not(feature = "rerun"))]
+    fn create(path: &Path, _: &Simulation) -> CliResult<Recording> {
+        Err(Failure::input(anyhow::anyhow!(
+            "{}: this seam was built without rerun recordings",
+            path.display()
+        )))
+    }
+
+    #[cfg(feature = "rerun")]
+    fn frame(
+        &mut self,
+        frame: usize,
+        sim: &Simulation,
+        stats: Option<&seam_runtime::dfsph::StepStats>,
+    ) -> CliResult {
+        self.inner
+            .frame(frame, &sim.solver, stats)
+            .map_err(Failure::input)
+    }
+
+    #[cfg(not(feature = "rerun"))]
+    fn frame(
+        &mut self,
+        _: usize,
+        _: &Simulation,
+        _: Option<&seam_runtime::dfsph::StepStats>,
+    ) -> CliResult {
+        Ok(())
+    }
+
+    #[cfg(feature = "rerun")]
+    fn finish(self) -> CliResult<u64> {
+        self.inner.finish().map_err(Failure::input)
+    }
+
+    #[cfg(not(feature = "rerun"))]
+    fn finish(self) -> CliResult<u64> {
+        Ok(0)
+    }
 }
