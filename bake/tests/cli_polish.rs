@@ -2,6 +2,8 @@
 
 use std::process::Command;
 
+mod common;
+
 fn seam(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_seam"))
         .args(args)
@@ -134,4 +136,34 @@ fn quiet_prints_nothing_and_verbose_logs_the_steps() {
     // The two contradict each other: a usage error.
     let out = seam(&["-q", "-v", "info", out_path.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(2));
+    // -v logs the stages of a bake as they start and end, with their durations.
+    let mesh = common::cube(dir.path());
+    let rho = dir.path().join("rho.seam");
+    let out = seam(&[
+        "-v",
+        "bake",
+        "density-map",
+        mesh.to_str().unwrap(),
+        "--support-radius",
+        "0.15",
+        "--cell-size",
+        "0.15",
+        "-o",
+        rho.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(0));
+    let log = String::from_utf8_lossy(&out.stderr);
+    for stage in [
+        "signed distance at the nodes",
+        "boundary density at the nodes",
+    ] {
+        assert!(
+            log.contains(&format!("stage started stage={stage}")),
+            "{log}"
+        );
+        assert!(
+            log.contains(&format!("stage done stage={stage} seconds=")),
+            "{log}"
+        );
+    }
 }

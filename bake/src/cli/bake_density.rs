@@ -151,7 +151,9 @@ pub(crate) fn run(args: &DensityArgs) -> CliResult {
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
     );
+    let mut stages = super::StageLog::new();
     let mut progress = |stage: &str, f: f64| {
+        stages.stage(stage);
         bar.set_position((f.clamp(0.0, 1.0) * 1000.0) as u64);
         bar.set_message(stage.to_owned());
     };

@@ -221,6 +221,12 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         let e0 = *first_error.get_or_insert(p.error.max(tolerance * 1.0001));
         let frac = ((e0 / p.error).ln() / (e0 / tolerance).ln()).clamp(0.0, 1.0);
         bar.set_position((frac * 1000.0) as u64);
+        tracing::debug!(
+            error = p.error,
+            leaves = p.leaves,
+            bytes = p.memory_bytes(),
+            "refinement pass"
+        );
         bar.set_message(format!(
             "error {:.3e} / {:.1e} · {} leaves · {}",
             p.error,

@@ -64,6 +64,51 @@ pub(crate) fn progress_target() -> indicatif::ProgressDrawTarget {
     }
 }
 
+/// Logs the stages a progress callback goes through (at `-v`): each new stage when it starts,
+/// and the previous one with its duration.
+pub(crate) struct StageLog {
+    current: String,
+    since: std::time::Instant,
+}
+
+impl StageLog {
+    pub(crate) fn new() -> StageLog {
+        StageLog {
+            current: String::new(),
+            since: std::time::Instant::now(),
+        }
+    }
+
+    /// Notes that the work is in `stage` now.
+    pub(crate) fn stage(&mut self, stage: &str) {
+        if stage == self.current {
+            return;
+        }
+        self.finish();
+        tracing::info!(stage = %stage, "stage started");
+        self.current = stage.to_owned();
+        self.since = std::time::Instant::now();
+    }
+
+    /// Logs the end of the current stage.
+    pub(crate) fn finish(&mut self) {
+        if !self.current.is_empty() {
+            tracing::info!(
+                stage = %self.current,
+                seconds = self.since.elapsed().as_secs_f64(),
+                "stage done"
+            );
+            self.current.clear();
+        }
+    }
+}
+
+impl Drop for StageLog {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
 /// Sets up `-q` and the `-v` log levels (tracing to standard error; warnings by default).
 fn init_output(quiet: bool, verbose: u8) {
     QUIET.store(quiet, std::sync::atomic::Ordering::Relaxed);

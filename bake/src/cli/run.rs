@@ -144,12 +144,15 @@ pub(crate) fn run_scene(
 ) -> CliResult<RunSummary> {
     let frames_dir = output.join("frames");
     let baking = bar(quiet, 1000, "{elapsed_precise} [{bar:30}] {msg}");
+    let mut stages = super::StageLog::new();
     let mut progress = |stage: &str, f: f64| {
+        stages.stage(stage);
         baking.set_position((f.clamp(0.0, 1.0) * 1000.0) as u64);
         baking.set_message(stage.to_owned());
     };
     let mut sim =
         Simulation::new(scene, scene_dir, cache, &mut progress).map_err(Failure::input)?;
+    stages.finish();
     baking.finish_and_clear();
     // Only now, with a scene that can run: no output directory for a refused scene.
     std::fs::create_dir_all(&frames_dir).map_err(io_failure(&frames_dir))?;
