@@ -321,6 +321,23 @@ pub enum Motion {
     },
 }
 
+impl Motion {
+    /// The wall thickness of a dynamic body whose `wall` key says `wall`: that, or the
+    /// default 8 r_p for particle radius `particle_radius`.
+    pub fn wall_thickness(wall: Option<f64>, particle_radius: f64) -> f64 {
+        wall.unwrap_or(8.0 * particle_radius)
+    }
+
+    /// The wall thickness of a dynamic body ([`Motion::wall_thickness`]); `None` for a
+    /// boundary that is not dynamic.
+    pub fn dynamic_wall(&self, particle_radius: f64) -> Option<f64> {
+        match self {
+            Motion::Dynamic { wall, .. } => Some(Motion::wall_thickness(*wall, particle_radius)),
+            _ => None,
+        }
+    }
+}
+
 /// How a dynamic body is held (`"joint"`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]

@@ -173,10 +173,7 @@ impl Simulation {
                     let raw = e.distance(p);
                     (if invert { -raw } else { raw }) - thickness
                 };
-                let wall = match spec.motion {
-                    Motion::Dynamic { wall, .. } => wall.unwrap_or(8.0 * rp),
-                    _ => 0.0,
-                };
+                let wall = spec.motion.dynamic_wall(rp).unwrap_or(0.0);
                 let pad = thickness.abs() + wall + 4.0 * rp;
                 (
                     phi,
@@ -225,7 +222,7 @@ impl Simulation {
             } = &spec.motion
             {
                 let (phi, bounds) = fluid_phi.as_ref().ok_or_else(needs_geometry)?;
-                let wall = wall.unwrap_or(8.0 * rp);
+                let wall = Motion::wall_thickness(*wall, rp);
                 let mass = match (spec.geometry.shape(), invert) {
                     (Some(Shape::Sphere { radius }), false) => {
                         MassProperties::sphere(radius + thickness, *density)
@@ -322,7 +319,7 @@ impl Simulation {
             .boundaries
             .iter()
             .map(|b| match b.motion {
-                Motion::Dynamic { wall, .. } if b.invert => Some(wall.unwrap_or(8.0 * rp)),
+                Motion::Dynamic { .. } if b.invert => b.motion.dynamic_wall(rp),
                 Motion::Dynamic { .. } => Some(f64::INFINITY),
                 _ => None,
             })
