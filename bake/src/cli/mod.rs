@@ -54,10 +54,12 @@ pub(crate) fn quiet() -> bool {
     QUIET.load(std::sync::atomic::Ordering::Relaxed)
 }
 
-/// Where progress bars draw: standard error (indicatif hides them when it is not a
-/// terminal), nowhere with `-q`.
+/// Where progress bars draw: standard error, and only when standard output is a terminal too
+/// (a run whose output goes to a pipe or a file shows no bars; indicatif itself hides them
+/// when standard error is not a terminal); nowhere with `-q`.
 pub(crate) fn progress_target() -> indicatif::ProgressDrawTarget {
-    if quiet() {
+    use std::io::IsTerminal;
+    if quiet() || !std::io::stdout().is_terminal() {
         indicatif::ProgressDrawTarget::hidden()
     } else {
         indicatif::ProgressDrawTarget::stderr()

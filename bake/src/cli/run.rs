@@ -122,7 +122,7 @@ fn bar(quiet: bool, len: u64, template: &str) -> ProgressBar {
     let target = if quiet {
         ProgressDrawTarget::hidden()
     } else {
-        ProgressDrawTarget::stderr()
+        super::progress_target()
     };
     let bar = ProgressBar::with_draw_target(Some(len), target);
     bar.set_style(
