@@ -1,6 +1,6 @@
 //! Three-dimensional views of baked assets, as plain data: isosurfaces, cell boxes, gradient
 //! samples, histograms and shrunken tetrahedra. `seam inspect FILE -o OUT.rrd` (cargo feature
-//! `rerun`, [`crate::inspect_rerun`]) logs them; they are computed here, without rerun, so that
+//! `rerun`, `inspect_rerun`) logs them; they are computed here, without rerun, so that
 //! the default build tests them.
 //!
 //! - [`isosurface`]: the zero level set of a field sampled on a cubic lattice, by Naive Surface
@@ -29,7 +29,7 @@
 
 use fast_surface_nets::ndshape::{RuntimeShape, Shape};
 use fast_surface_nets::{SurfaceNetsBuffer, surface_nets};
-use nalgebra::Point3;
+use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use seam_formats::Aabb;
 use seam_formats::density_map::{BRICK, DensityMapView, NO_SLOT, brick_counts};
@@ -372,7 +372,7 @@ pub fn gradient_samples(view: &HpSdfView<'_>, per_axis: u32, band: f64) -> Vec<G
 pub fn boundary_surface(vertices: &[[f64; 3]], boundary: &[[u32; 3]]) -> SurfaceMesh {
     let mut remap = vec![u32::MAX; vertices.len()];
     let mut out = SurfaceMesh::default();
-    let mut normals: Vec<[f64; 3]> = Vec::new();
+    let mut normals: Vec<Vector3<f64>> = Vec::new();
     for tri in boundary {
         let mut t = [0u32; 3];
         for (k, &v) in tri.iter().enumerate() {
@@ -382,15 +382,14 @@ pub fn boundary_surface(vertices: &[[f64; 3]], boundary: &[[u32; 3]]) -> Surface
             if remap[v as usize] == u32::MAX {
                 remap[v as usize] = out.positions.len() as u32;
                 out.positions.push(p.map(|x| x as f32));
-                normals.push([0.0; 3]);
+                normals.push(Vector3::zeros());
             }
             t[k] = remap[v as usize];
         }
         let [a, b, c] = tri.map(|v| vertices.get(v as usize).copied().unwrap_or([0.0; 3]));
-        let n = cross(sub(b, a), sub(c, a));
+        let n = triangle_normal(a, b, c);
         for &i in &t {
-            let m = &mut normals[i as usize];
-            *m = [m[0] + n[0], m[1] + n[1], m[2] + n[2]];
+            normals[i as usize] += n;
         }
         out.triangles.push(t);
     }
@@ -414,7 +413,7 @@ pub fn shrunken_tets(vertices: &[[f64; 3]], tets: &[[u32; 4]], factor: f64) -> S
         for face in FACES {
             let base = out.positions.len() as u32;
             let [a, b, d] = face.map(|k| q[k]);
-            let n = unit_f32(cross(sub(b, a), sub(d, a)));
+            let n = unit_f32(triangle_normal(a, b, d));
             for x in [a, b, d] {
                 out.positions.push(x.map(|v| v as f32));
                 out.normals.push(n);
@@ -425,25 +424,16 @@ pub fn shrunken_tets(vertices: &[[f64; 3]], tets: &[[u32; 4]], factor: f64) -> S
     out
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+/// The unit vector along `n` in single precision (zero for the zero vector).
+fn unit_f32(n: Vector3<f64>) -> [f32; 3] {
+    n.try_normalize(0.0)
+        .map_or([0.0; 3], |u| [u.x as f32, u.y as f32, u.z as f32])
 }
 
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn unit_f32(n: [f64; 3]) -> [f32; 3] {
-    let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
-    if len > 0.0 {
-        n.map(|x| (x / len) as f32)
-    } else {
-        [0.0; 3]
-    }
+/// The (unnormalised) normal of the triangle `a b c`, by the right-hand rule.
+fn triangle_normal(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> Vector3<f64> {
+    let (a, b, c) = (Vector3::from(a), Vector3::from(b), Vector3::from(c));
+    (b - a).cross(&(c - a))
 }
 
 #[cfg(test)]

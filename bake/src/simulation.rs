@@ -92,6 +92,9 @@ pub struct Simulation {
     /// Boundary particles per boundary (0 for the density-map model).
     pub boundary_particles: Vec<usize>,
     schedules: Vec<Schedule>,
+    /// Per boundary, its exact signed distance in its own frame with the scene's thickness
+    /// and inversion (none for a prebaked map).
+    exacts: Vec<Option<(Exact, f64, bool)>>,
 }
 
 /// A body whose density changes at given times.
@@ -364,7 +367,21 @@ impl Simulation {
             removed_particles: removed,
             boundary_particles: sampled_counts,
             schedules,
+            exacts,
         })
+    }
+
+    /// The exact fluid-side signed distance of boundary `index` at the world point `x`, where
+    /// the boundary is now (what its density map's Φ approximates: positive on the fluid's
+    /// side, inverted and offset by the thickness as the scene says), from the geometry the
+    /// map was baked from; `None` for a prebaked map or an index out of range. Independent
+    /// of the map, so tests can check the map and its culling against it.
+    pub fn exact_distance(&self, index: usize, x: &Vector3<f64>) -> Option<f64> {
+        let (exact, thickness, invert) = self.exacts.get(index)?.as_ref()?;
+        let b = self.solver.boundaries.get(index)?;
+        let local = b.rotation.inverse_transform_vector(&(x - b.translation));
+        let raw = exact.distance([local.x, local.y, local.z]);
+        Some(if *invert { -raw } else { raw } - thickness)
     }
 
     /// One step of the solver, after applying the density schedules of dynamic bodies at the

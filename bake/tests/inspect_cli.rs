@@ -4,23 +4,12 @@
 
 use std::collections::BTreeSet;
 use std::path::Path;
-use std::process::Output;
 
 use image::RgbImage;
 use serde_json::Value;
 
 mod common;
-use common::{cube, seam, seam_in, text};
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    text(&out.stdout)
-}
+use common::{cube_density_map, cube_sdf, damage, ok, seam, seam_in, text};
 
 fn files_in(dir: &Path) -> BTreeSet<String> {
     std::fs::read_dir(dir)
@@ -56,19 +45,7 @@ fn count(img: &RgbImage, colour: [u8; 3]) -> usize {
 fn hp_sdf_slices_show_inside_outside_contour_and_cells() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    cube(d);
-    ok(&seam(
-        d,
-        &[
-            "bake",
-            "sdf",
-            "cube.obj",
-            "-o",
-            "cube.seam",
-            "--tolerance",
-            "2e-3",
-        ],
-    ));
+    cube_sdf(d);
     let stdout = ok(&seam(
         d,
         &["inspect", "cube.seam", "--png", "img", "--resolution", "64"],
@@ -194,21 +171,7 @@ fn hp_sdf_slices_show_inside_outside_contour_and_cells() {
 fn density_map_slices_show_rho_phi_and_grey_outside_the_kept_cells() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    cube(d);
-    ok(&seam(
-        d,
-        &[
-            "bake",
-            "density-map",
-            "cube.obj",
-            "-o",
-            "rho.seam",
-            "--support-radius",
-            "0.15",
-            "--cell-size",
-            "0.15",
-        ],
-    ));
+    cube_density_map(d);
     ok(&seam(
         d,
         &[
@@ -313,12 +276,7 @@ fn tet_mesh_slices_histogram_and_bad_input() {
     assert_eq!(h.dimensions(), (690, 400));
 
     // A damaged file: exit 1, no images.
-    let c = seam_formats::Container::open(d.join("box.seam")).unwrap();
-    let info = *c.info(seam_formats::Tag::new("vertices")).unwrap();
-    drop(c);
-    let mut bytes = std::fs::read(d.join("box.seam")).unwrap();
-    bytes[(info.offset + info.stored_len / 2) as usize] ^= 0x10;
-    std::fs::write(d.join("damaged.seam"), &bytes).unwrap();
+    damage(d, "box.seam", "vertices", "damaged.seam");
     let out = seam(d, &["inspect", "damaged.seam", "--png", "bad"]);
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(

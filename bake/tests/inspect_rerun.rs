@@ -8,24 +8,13 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use std::process::Output;
 
 use seam_bake::inspect_rerun::{EntityComponent, read_recording};
 use seam_formats::Container;
 use serde_json::Value;
 
 mod common;
-use common::{cube, seam, text};
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}{}",
-        text(&out.stdout),
-        text(&out.stderr)
-    );
-    text(&out.stdout)
-}
+use common::{cube_density_map, cube_sdf, damage, ok, seam, text};
 
 /// The recording at `path`, decoded: (entity, component) → instances.
 fn decode(path: &Path) -> BTreeMap<(String, String), usize> {
@@ -76,19 +65,7 @@ fn listed(v: &Value) -> BTreeMap<String, u64> {
 fn hp_sdf_recording_has_slices_cells_surface_gradients_mesh_and_histograms() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    cube(d);
-    ok(&seam(
-        d,
-        &[
-            "bake",
-            "sdf",
-            "cube.obj",
-            "-o",
-            "cube.seam",
-            "--tolerance",
-            "2e-3",
-        ],
-    ));
+    cube_sdf(d);
     let out = ok(&seam(
         d,
         &[
@@ -162,21 +139,7 @@ fn hp_sdf_recording_has_slices_cells_surface_gradients_mesh_and_histograms() {
 fn density_map_recording_has_slices_kept_cells_and_the_zero_surface() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    cube(d);
-    ok(&seam(
-        d,
-        &[
-            "bake",
-            "density-map",
-            "cube.obj",
-            "-o",
-            "rho.seam",
-            "--support-radius",
-            "0.15",
-            "--cell-size",
-            "0.15",
-        ],
-    ));
+    cube_density_map(d);
     // Both outputs at once, y slices.
     let out = ok(&seam(
         d,
@@ -289,11 +252,8 @@ fn tet_mesh_recording_and_bad_input() {
     }
 
     // A damaged file: exit 1, no recording.
-    let info = *c.info(seam_formats::Tag::new("tets")).unwrap();
     drop(c);
-    let mut bytes = std::fs::read(d.join("box.seam")).unwrap();
-    bytes[(info.offset + info.stored_len / 2) as usize] ^= 0x10;
-    std::fs::write(d.join("damaged.seam"), &bytes).unwrap();
+    damage(d, "box.seam", "tets", "damaged.seam");
     let out = seam(d, &["inspect", "damaged.seam", "-o", "bad.rrd"]);
     assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
     assert!(!d.join("bad.rrd").exists());

@@ -37,3 +37,62 @@ pub(crate) fn cube(dir: &Path) -> PathBuf {
     std::fs::write(&mesh, CUBE_OBJ).unwrap();
     mesh
 }
+
+/// Asserts that `out` succeeded (printing both streams if not); returns its standard output.
+pub(crate) fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+    text(&out.stdout)
+}
+
+/// Writes the cube mesh into `dir` and bakes its hp-SDF to `dir/cube.seam`.
+pub(crate) fn cube_sdf(dir: &Path) {
+    cube(dir);
+    ok(&seam(
+        dir,
+        &[
+            "bake",
+            "sdf",
+            "cube.obj",
+            "-o",
+            "cube.seam",
+            "--tolerance",
+            "2e-3",
+        ],
+    ));
+}
+
+/// Writes the cube mesh into `dir` and bakes its density map (r = 0.15, cells 0.15) to
+/// `dir/rho.seam`.
+pub(crate) fn cube_density_map(dir: &Path) {
+    cube(dir);
+    ok(&seam(
+        dir,
+        &[
+            "bake",
+            "density-map",
+            "cube.obj",
+            "-o",
+            "rho.seam",
+            "--support-radius",
+            "0.15",
+            "--cell-size",
+            "0.15",
+        ],
+    ));
+}
+
+/// Copies the asset `dir/from` to `dir/to` with one bit flipped in the middle of section
+/// `tag`, so that its checksum fails.
+pub(crate) fn damage(dir: &Path, from: &str, tag: &str, to: &str) {
+    let c = seam_formats::Container::open(dir.join(from)).unwrap();
+    let info = *c.info(seam_formats::Tag::new(tag)).unwrap();
+    drop(c);
+    let mut bytes = std::fs::read(dir.join(from)).unwrap();
+    bytes[(info.offset + info.stored_len / 2) as usize] ^= 0x10;
+    std::fs::write(dir.join(to), &bytes).unwrap();
+}
