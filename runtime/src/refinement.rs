@@ -820,6 +820,42 @@ impl RefinableMesh {
         result
     }
 
+    /// Coarsens every listed tetrahedron back to the start of its cycle, the inverse of
+    /// [`RefinableMesh::refine_cycle`]: a tetrahedron of generation g > 0 is reversed until its
+    /// slot holds generation 5 ⌊(g − 1)/5⌋ (one full cycle back from the end of a cycle, to the
+    /// cycle's start from the middle of one), coarsening neighbours that are further refined
+    /// first. Tetrahedra of the input mesh, and listed tetrahedra that an earlier reversal of
+    /// the batch consumed, are skipped.
+    ///
+    /// ```
+    /// use seam_runtime::refinement::{RefinableMesh, TetId};
+    /// let p = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    /// let mut m = RefinableMesh::new(p, vec![[0, 1, 2, 3]])?;
+    /// m.refine_cycle(&[TetId(0)])?;
+    /// m.refine_cycle(&m.tets().collect::<Vec<_>>())?;
+    /// let all: Vec<TetId> = m.tets().collect();
+    /// m.coarsen_cycle(&all)?;
+    /// assert!(m.tets().all(|t| m.state(t).generation() == 5));
+    /// m.coarsen_cycle(&m.tets().collect::<Vec<_>>())?;
+    /// assert_eq!(m.tet_count(), 1);
+    /// # Ok::<(), seam_runtime::refinement::RefineError>(())
+    /// ```
+    pub fn coarsen_cycle(&mut self, tets: &[TetId]) -> Result<()> {
+        let start: Vec<Option<u32>> = tets.iter().map(|&t| self.generation_of(t.0)).collect();
+        let result = tets.iter().zip(&start).try_for_each(|(&t, &g0)| {
+            let Some(g) = g0.filter(|&g| g > 0) else {
+                return Ok(());
+            };
+            let target = 5 * ((g - 1) / 5);
+            while self.generation_of(t.0).is_some_and(|gt| gt > target) {
+                self.retreat(t.0)?;
+            }
+            Ok(())
+        });
+        self.end_batch();
+        result
+    }
+
     /// Coarsens every tetrahedron whose centroid satisfies `inside` back to generation 0
     /// (and whatever must be coarsened with it).
     pub fn coarsen_where(&mut self, inside: impl Fn([f64; 3]) -> bool) -> Result<()> {
@@ -1971,9 +2007,30 @@ mod tests {
             "one full cycle everywhere"
         );
         assert!((m.volume() - 1.0).abs() < 1e-12);
+        let one_cycle = m.canonical();
         let all: Vec<TetId> = m.tets().collect();
         m.refine_cycle(&all[..10]).unwrap();
         m.check().unwrap();
+        // One cycle back for everything in the second cycle gives the mesh after the first,
+        // bit for bit; one more for everything gives the original.
+        let deep: Vec<TetId> = m.tets().filter(|&t| m.state(t).generation() > 5).collect();
+        assert!(deep.len() > 10);
+        m.coarsen_cycle(&deep).unwrap();
+        m.check().unwrap();
+        assert_eq!(m.canonical(), one_cycle);
+        let all: Vec<TetId> = m.tets().collect();
+        m.coarsen_cycle(&all).unwrap();
+        assert_eq!(m.canonical(), original);
+        // From the middle of a cycle: back to its start.
+        let all: Vec<TetId> = m.tets().collect();
+        m.refine(&all[..3]).unwrap();
+        m.refine(&m.tets().take(5).collect::<Vec<_>>()).unwrap();
+        m.coarsen_cycle(&m.tets().collect::<Vec<_>>()).unwrap();
+        assert_eq!(m.canonical(), original);
+        // And everything back at once.
+        m.refine_cycle(&all).unwrap();
+        m.refine_cycle(&m.tets().take(10).collect::<Vec<_>>())
+            .unwrap();
         m.coarsen_all().unwrap();
         assert_eq!(m.canonical(), original);
     }
@@ -2097,7 +2154,7 @@ mod tests {
         #![proptest_config(proptest::prelude::ProptestConfig { cases: 300, ..Default::default() })]
         #[test]
         fn random_refinement_and_coarsening_reverses_exactly(
-            ops in proptest::collection::vec((0u32..3, 0usize..10_000), 1..60),
+            ops in proptest::collection::vec((0u32..4, 0usize..10_000), 1..60),
             order in proptest::collection::vec(0usize..10_000, 200),
         ) {
             let mut m = blocks([2, 2, 1]);
@@ -2109,6 +2166,7 @@ mod tests {
                 let result = match op {
                     0 => m.refine(&[t]).map(|r| r.refused),
                     1 => m.refine_cycle(&[t]).map(|r| r.refused),
+                    2 => m.coarsen_cycle(&[t]).map(|()| 0),
                     _ => m.coarsen(&[t]).map(|()| 0),
                 };
                 // Deep cycles make distorted tetrahedra where a flip of B or D would invert
