@@ -50,10 +50,12 @@ axis), sdf/gradient (gradient arrows near the surface), sdf/histogram/degree and
 sdf/histogram/depth;  density map: density/cells (kept cells), density/surface (Φ = 0);  tet \
 mesh: tets/boundary, tets/quality and tets/generation (every tetrahedron shrunk to 80 %, \
 coloured), tets/histogram/dihedral; every kind ROOT/info (the manifest) and, with --mesh, \
-ROOT/mesh (the source mesh). Prints one line per entity (or a JSON array of {path, archetype, \
-count}).\n\
+ROOT/mesh (the source mesh). Prints the file and one line per entity with its instance count; \
+with --json (and -o) one object {recording: {path, bytes, entities: [{path, archetype, count}]}, \
+images: the array above or null}.\n\
 Exit codes: 0 success, 1 a damaged file, 2 a usage or input error (an asset of another kind, \
-a missing file, an unwritable DIR).\n\n\
+a missing file, an unwritable DIR or OUT.rrd, an unreadable --mesh, -o from a seam built without \
+the `rerun` feature).\n\n\
 Examples:\n  seam inspect bunny.seam --png bunny-images\n  \
 seam inspect bunny-rho.seam --png images --axis y --slices 5 --resolution 1024\n  \
 seam inspect beam.seam --png images --json --colour-bar\n  \
@@ -90,7 +92,7 @@ pub(crate) struct InspectArgs {
     /// from the low end of the scale on the left to the high end on the right).
     #[arg(long)]
     colour_bar: bool,
-    /// Print the list of images as JSON.
+    /// Print the list of images (and of the recording's entities) as JSON.
     #[arg(long)]
     json: bool,
 }

@@ -149,7 +149,7 @@ enum Command {
     Run(run::Args),
     /// Bake the demo assets into a directory and describe them.
     Demo(demo::Args),
-    /// Draw an asset's slices and maps as PNG images (hp-SDF, density map, tet mesh).
+    /// Draw an asset (hp-SDF, density map, tet mesh) as PNG images or a rerun recording.
     Inspect(inspect::InspectArgs),
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell).
     Completions(completions::CompletionsArgs),
