@@ -404,3 +404,59 @@ fn refined_tetrahedra_get_the_colour_of_their_generation() {
         assert!(colours.len() >= 2, "{e}: {colours:?}");
     }
 }
+
+#[test]
+fn the_3d_views_tile_the_domain_and_match_the_asset() {
+    use seam_bake::inspect_scene::{density_cells, density_surface, hp_sdf_cells, hp_sdf_surface};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    cube_sdf(d);
+    cube_density_map(d);
+    // The leaf boxes of the hp-SDF tile its domain: one per leaf, volumes summing to the
+    // domain's, each inside it, depths within l_max.
+    let c = seam_formats::Container::open(d.join("cube.seam")).unwrap();
+    let view = seam_formats::hp_sdf::HpSdfView::new(&c).unwrap();
+    let domain = seam_runtime::sdf::HpSdfRef::from_view(&view).domain();
+    let cells = hp_sdf_cells(&view);
+    assert_eq!(cells.len(), view.leaves().len());
+    let volume = |min: [f64; 3], max: [f64; 3]| (0..3).map(|a| max[a] - min[a]).product::<f64>();
+    let total: f64 = cells.iter().map(|c| volume(c.min, c.max)).sum();
+    let whole = volume(domain.min, domain.max);
+    assert!((total - whole).abs() < 1e-9 * whole, "{total} vs {whole}");
+    for cell in &cells {
+        assert!(cell.depth <= view.l_max() && cell.degree <= view.p_max());
+        for a in 0..3 {
+            assert!(cell.min[a] >= domain.min[a] - 1e-12 && cell.max[a] <= domain.max[a] + 1e-12);
+        }
+    }
+    // The zero isosurface of the cube's hp-SDF encloses its unit volume.
+    let v = hp_sdf_surface(&view, 96).signed_volume();
+    assert!((v - 1.0).abs() < 0.03, "{v}");
+    // One box per kept cell of the density map, all of the grid's cell size; its Φ = 0
+    // surface encloses the cube too.
+    let c = seam_formats::Container::open(d.join("rho.seam")).unwrap();
+    let map = seam_runtime::boundary::DensityMapRef::new(&c).unwrap();
+    let kept = density_cells(map.view());
+    assert_eq!(kept.len() as u64, map.view().kept_cells());
+    let h = volume(kept[0].min, kept[0].max);
+    assert!(
+        kept.iter()
+            .all(|k| (volume(k.min, k.max) - h).abs() < 1e-12)
+    );
+    let surface = density_surface(&map, 96);
+    let mut edges = std::collections::HashMap::new();
+    for t in &surface.triangles {
+        for k in 0..3 {
+            *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0) += 1;
+        }
+    }
+    let open = edges
+        .keys()
+        .filter(|&&(a, b)| edges.get(&(b, a)) != Some(&1))
+        .count();
+    let v = surface.signed_volume();
+    assert_eq!(open, 0, "the Φ = 0 surface of the map is closed");
+    // Measured 0.965: the map's cubic Φ on cells of 0.15 rounds the cube's edges (a rounding
+    // radius of 0.12 takes 12 · (1 − π/4) · 0.12² = 0.035), the faces are exact.
+    assert!((v - 0.965).abs() < 0.01, "{v}");
+}
