@@ -339,4 +339,10 @@ fn run_recording_has_particles_boundaries_and_stats_per_frame() {
         &["run", "tank.json", "-o", "out2", "--rrd", "no/dir/x.rrd"],
     );
     assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("no/dir"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert!(!d.join("out2").exists(), "nothing is written");
 }

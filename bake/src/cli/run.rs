@@ -75,6 +75,20 @@ with the cargo feature `rerun` (`cargo install --path bake --features rerun`), o
             rrd.display()
         )));
     }
+    if let Some(rrd) = &args.rrd {
+        // Refuse before baking or creating anything.
+        let dir = rrd
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        if !dir.is_dir() {
+            return Err(Failure::input(anyhow::anyhow!(
+                "cannot write the recording {}: {} is not a directory",
+                rrd.display(),
+                dir.display()
+            )));
+        }
+    }
     let mut scene = Scene::load(&args.scene).map_err(Failure::input)?;
     if let Some(t) = args.until {
         scene.output.until = t;
