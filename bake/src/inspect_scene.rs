@@ -137,7 +137,8 @@ impl Lattice {
 /// outside, and every surface vertex whose lattice cell touches one is dropped with its
 /// triangles, so a band-limited field gives no surface at the edge of its band. Vertex
 /// positions are accurate to about one lattice step; normals are normalised central
-/// differences of the samples.
+/// differences of the samples. Memory: about 24 bytes per lattice point while it runs (400 MB
+/// at 256 points along every axis).
 pub fn isosurface(
     domain: &Aabb,
     resolution: u32,

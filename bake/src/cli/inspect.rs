@@ -73,9 +73,10 @@ pub(crate) struct InspectArgs {
     /// The source mesh (OBJ, PLY or STL), added to the recording for comparison.
     #[arg(long, value_name = "MESH", requires = "output")]
     mesh: Option<PathBuf>,
-    /// Lattice points along the longest axis for the zero isosurface of the recording.
+    /// Lattice points along the longest axis for the zero isosurface of the recording (at
+    /// most 256: about 24 bytes per lattice point, 400 MB at 256).
     #[arg(long, value_name = "N", default_value_t = 96,
-          value_parser = clap::value_parser!(u32).range(4..=1024))]
+          value_parser = clap::value_parser!(u32).range(4..=256))]
     surface_resolution: u32,
     /// The axis the slices are perpendicular to.
     #[arg(long, value_enum, default_value_t = AxisArg::Z)]
