@@ -324,6 +324,26 @@ fn tet_mesh_slices_histogram_and_bad_input() {
     // Missing file, bad options: exit 2.
     let out = seam(d, &["inspect", "missing.seam", "--png", "bad"]);
     assert_eq!(out.status.code(), Some(2));
+    // More pixels than one run holds in memory: refused before drawing, naming a fix.
+    let out = seam(
+        d,
+        &[
+            "inspect",
+            "box.seam",
+            "--png",
+            "bad",
+            "--slices",
+            "256",
+            "--resolution",
+            "8192",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stderr).contains("--slices 4 at this resolution"),
+        "{}",
+        text(&out.stderr)
+    );
     for bad in [["--slices", "0"], ["--resolution", "2"], ["--axis", "w"]] {
         let out = seam(d, &["inspect", "box.seam", "--png", "bad", bad[0], bad[1]]);
         assert_eq!(out.status.code(), Some(2), "{bad:?}");

@@ -98,7 +98,23 @@ pub(crate) struct InspectArgs {
     json: bool,
 }
 
+/// The most slice pixels one run may draw (`--slices` × `--resolution`²): every image of a run
+/// is held in memory (3 bytes a pixel, up to three images a slice), so this bounds it by about
+/// 2.4 GB.
+const MAX_SLICE_PIXELS: u64 = 1 << 28;
+
 pub(crate) fn run(args: &InspectArgs) -> CliResult {
+    let pixels = u64::from(args.slices) * u64::from(args.resolution).pow(2);
+    if pixels > MAX_SLICE_PIXELS {
+        return Err(Failure::input(anyhow::anyhow!(
+            "--slices {} at --resolution {} asks for {pixels} pixels per image kind, more than the \
+{MAX_SLICE_PIXELS} one run draws (every image is held in memory); use fewer slices or a lower \
+resolution, for example --slices {} at this resolution",
+            args.slices,
+            args.resolution,
+            (MAX_SLICE_PIXELS / u64::from(args.resolution).pow(2)).max(1)
+        )));
+    }
     #[cfg(not(feature = "rerun"))]
     if let Some(out) = &args.output {
         return Err(Failure::input(anyhow::anyhow!(
