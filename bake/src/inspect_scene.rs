@@ -32,7 +32,7 @@ use fast_surface_nets::{SurfaceNetsBuffer, surface_nets};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use seam_formats::Aabb;
-use seam_formats::density_map::{BRICK, DensityMapView, NO_SLOT, brick_counts};
+use seam_formats::density_map::DensityMapView;
 use seam_formats::hp_sdf::{HpSdfView, LEAF_BIT, unpack_leaf};
 use seam_formats::tet_mesh::FACES;
 use seam_runtime::sdf::HpSdfRef;
@@ -278,39 +278,17 @@ pub fn density_cells(view: &DensityMapView<'_>) -> Vec<CellBox> {
     let grid = view.grid();
     let e = domain.extent();
     let h = [0, 1, 2].map(|a| e[a] / f64::from(grid[a].max(1)));
-    let counts = brick_counts(grid);
-    let mut out = Vec::new();
-    for (b, &slot) in view.bricks().iter().enumerate() {
-        if slot == NO_SLOT {
-            continue;
-        }
-        let Some(&mask) = view.kept().get(slot as usize) else {
-            continue;
-        };
-        let bijk = [
-            b % counts[0],
-            (b / counts[0]) % counts[1],
-            b / (counts[0] * counts[1]),
-        ];
-        for bit in 0..64 {
-            if mask >> bit & 1 == 0 {
-                continue;
-            }
-            let local = [bit % BRICK, (bit / BRICK) % BRICK, bit / (BRICK * BRICK)];
-            let cell = [0, 1, 2].map(|a| bijk[a] * BRICK + local[a]);
-            if (0..3).any(|a| cell[a] >= grid[a] as usize) {
-                continue;
-            }
+    view.kept_cell_indices()
+        .map(|(_, cell)| {
             let min = [0, 1, 2].map(|a| domain.min[a] + cell[a] as f64 * h[a]);
-            out.push(CellBox {
+            CellBox {
                 min,
                 max: [0, 1, 2].map(|a| min[a] + h[a]),
                 degree: 0,
                 depth: 0,
-            });
-        }
-    }
-    out
+            }
+        })
+        .collect()
 }
 
 /// The zero level set of a density map's Φ (see [`isosurface`]; no surface outside the kept

@@ -102,6 +102,43 @@ pub fn brick_counts(cells: [u32; 3]) -> [usize; 3] {
     cells.map(|n| (n as usize + 1).div_ceil(BRICK))
 }
 
+/// Every kept cell of the sparse layout: `(slot, cell)` with the cell's grid coordinates
+/// `[i, j, k]`, for bricks in order (x fastest) and the cells of a brick in bit order
+/// (`lx + 4 (ly + 4 lz)`). `counts` are the bricks per axis ([`brick_counts`]); slots without
+/// a `kept` mask are skipped. Coordinates are not checked against the grid (validation does
+/// that with this same enumeration).
+///
+/// ```
+/// use seam_formats::density_map::{NO_SLOT, kept_cells};
+/// // Two bricks along x; only the second is stored, keeping its cells 0 and 5.
+/// let cells: Vec<_> = kept_cells(&[NO_SLOT, 0], &[1 | 1 << 5], [2, 1, 1]).collect();
+/// assert_eq!(cells, [(0, [4, 0, 0]), (0, [5, 1, 0])]);
+/// ```
+pub fn kept_cells<'a>(
+    bricks: &'a [u32],
+    kept: &'a [u64],
+    counts: [usize; 3],
+) -> impl Iterator<Item = (u32, [usize; 3])> + 'a {
+    bricks.iter().enumerate().flat_map(move |(b, &slot)| {
+        let mask = if slot == NO_SLOT {
+            0
+        } else {
+            kept.get(slot as usize).copied().unwrap_or(0)
+        };
+        let bc = [
+            b % counts[0].max(1),
+            (b / counts[0].max(1)) % counts[1].max(1),
+            b / (counts[0].max(1) * counts[1].max(1)),
+        ];
+        (0..64usize)
+            .filter(move |bit| mask >> bit & 1 == 1)
+            .map(move |bit| {
+                let l = [bit % BRICK, (bit / BRICK) % BRICK, bit / (BRICK * BRICK)];
+                (slot, [0, 1, 2].map(|a| bc[a] * BRICK + l[a]))
+            })
+    })
+}
+
 /// A validated, zero-copy view of a `density-map` container.
 ///
 /// Validation checks the grid and domain, that `bricks` has one entry per brick with every
@@ -221,44 +258,28 @@ impl<'a> DensityMapView<'a> {
             ));
         }
         // Every kept cell lies in the grid and has all 8 owners stored.
-        for (b, &s) in bricks.iter().enumerate() {
-            if s == NO_SLOT {
-                continue;
+        for (s, cell) in kept_cells(bricks, kept, counts) {
+            if (0..3).any(|a| cell[a] >= grid[a] as usize) {
+                return Err(invalid(
+                    KEPT,
+                    format!("slot {s} keeps cell {cell:?} outside the grid {grid:?}"),
+                ));
             }
-            let bc = [
-                b % counts[0],
-                (b / counts[0]) % counts[1],
-                b / (counts[0] * counts[1]),
-            ];
-            let mask = kept[s as usize];
-            for bit in 0..64 {
-                if mask >> bit & 1 == 0 {
-                    continue;
-                }
-                let l = [bit % BRICK, (bit / BRICK) % BRICK, bit / (BRICK * BRICK)];
-                let cell = [0, 1, 2].map(|a| bc[a] * BRICK + l[a]);
-                if (0..3).any(|a| cell[a] >= grid[a] as usize) {
+            for d in 0..8 {
+                let owner = [
+                    cell[0] + (d & 1),
+                    cell[1] + (d >> 1 & 1),
+                    cell[2] + (d >> 2 & 1),
+                ];
+                let ob = owner.map(|v| v / BRICK);
+                let idx = ob[0] + counts[0] * (ob[1] + counts[1] * ob[2]);
+                if bricks.get(idx).is_none_or(|&s| s == NO_SLOT) {
                     return Err(invalid(
-                        KEPT,
-                        format!("slot {s} keeps cell {cell:?} outside the grid {grid:?}"),
+                        BRICKS,
+                        format!(
+                            "kept cell {cell:?} needs owner {owner:?}, whose brick is not stored"
+                        ),
                     ));
-                }
-                for d in 0..8 {
-                    let owner = [
-                        cell[0] + (d & 1),
-                        cell[1] + (d >> 1 & 1),
-                        cell[2] + (d >> 2 & 1),
-                    ];
-                    let ob = owner.map(|v| v / BRICK);
-                    let idx = ob[0] + counts[0] * (ob[1] + counts[1] * ob[2]);
-                    if bricks.get(idx).is_none_or(|&s| s == NO_SLOT) {
-                        return Err(invalid(
-                            BRICKS,
-                            format!(
-                                "kept cell {cell:?} needs owner {owner:?}, whose brick is not stored"
-                            ),
-                        ));
-                    }
                 }
             }
         }
@@ -306,6 +327,11 @@ impl<'a> DensityMapView<'a> {
     pub fn nodes(&self) -> NodeValues<'a> {
         self.nodes
     }
+    /// The kept cells as `(slot, [i, j, k])` ([`kept_cells`]; all inside the grid).
+    pub fn kept_cell_indices(&self) -> impl Iterator<Item = (u32, [usize; 3])> + 'a {
+        kept_cells(self.bricks, self.kept, brick_counts(self.grid))
+    }
+
     /// Number of kept cells.
     pub fn kept_cells(&self) -> u64 {
         self.kept.iter().map(|m| u64::from(m.count_ones())).sum()
