@@ -528,33 +528,20 @@ fn locate_leaf(view: &HpSdfView<'_>, q: [f64; 3]) -> (u32, u32, u32) {
     (leaf, degree, depth)
 }
 
-/// The smallest and largest degree and depth of any leaf of the tree, by a walk from the
-/// roots (iterative; validation guarantees a tree, the depth cap only guards the loop).
+/// The smallest and largest degree and depth of any leaf of the tree (from the leaf cells of
+/// [`crate::inspect_scene::hp_sdf_cells`]; `[0, 0]` for an empty tree).
 fn leaf_ranges(view: &HpSdfView<'_>) -> ([u32; 2], [u32; 2]) {
-    let nodes = view.nodes();
-    let leaves = view.leaves();
-    let mut degree = [u32::MAX, 0];
-    for &l in leaves {
-        let (_, d) = unpack_leaf(l);
-        degree = [degree[0].min(d), degree[1].max(d)];
-    }
-    let [nx, ny, nz] = view.grid();
-    let roots = (nx as usize * ny as usize * nz as usize).min(nodes.len());
-    let mut depth = [u32::MAX, 0];
-    let mut stack: Vec<(u32, u32)> = (0..roots).map(|r| (nodes[r], 0)).collect();
-    while let Some((node, d)) = stack.pop() {
-        if node & LEAF_BIT != 0 || d > view.l_max() {
-            depth = [depth[0].min(d), depth[1].max(d)];
-        } else {
-            for k in 0..8 {
-                if let Some(&child) = nodes.get(node as usize + k) {
-                    stack.push((child, d + 1));
-                }
-            }
-        }
-    }
-    let fix = |r: [u32; 2]| if r[0] > r[1] { [0, 0] } else { r };
-    (fix(degree), fix(depth))
+    let cells = crate::inspect_scene::hp_sdf_cells(view);
+    let span = |f: fn(&crate::inspect_scene::CellBox) -> u32| {
+        cells
+            .iter()
+            .map(f)
+            .fold(None, |r: Option<[u32; 2]>, v| {
+                Some(r.map_or([v, v], |[lo, hi]| [lo.min(v), hi.max(v)]))
+            })
+            .unwrap_or([0, 0])
+    };
+    (span(|c| c.degree), span(|c| c.depth))
 }
 
 /// A sequential picture of an integer per pixel, the colour map spanning `span` (the range
@@ -752,20 +739,26 @@ fn raster_tets(slice: &Slice, vertices: &[[f64; 3]], tets: &[[u32; 4]]) -> Vec<u
 /// Size of the dihedral angle histogram image.
 pub const HISTOGRAM_SIZE: (u32, u32) = (690, 400);
 
+/// Number of 2° bins of the dihedral angle histograms, over 0° … 180°.
+pub const DIHEDRAL_BINS: usize = 90;
+
+/// Counts of the finite `angles` (degrees) in [`DIHEDRAL_BINS`] bins of 2° over 0° … 180°
+/// (bin `b` holds [2b, 2b + 2); values outside go to the first or last bin).
+pub fn dihedral_bins(angles: impl Iterator<Item = f64>) -> Vec<u64> {
+    let mut counts = vec![0u64; DIHEDRAL_BINS];
+    for a in angles.filter(|a| a.is_finite()) {
+        counts[((a / 2.0).floor().max(0.0) as usize).min(DIHEDRAL_BINS - 1)] += 1;
+    }
+    counts
+}
+
 /// Draws the histogram of dihedral angles (0°…180°, 2° bins).
 fn histogram(angles: &[f64]) -> Image {
     let (w, h) = HISTOGRAM_SIZE;
     let (left, right, top, bottom) = (40u32, 20u32, 20u32, 30u32);
     let plot_w = w - left - right;
     let plot_h = h - top - bottom;
-    let bins = 90usize;
-    let mut counts = vec![0u64; bins];
-    for &a in angles {
-        if a.is_finite() {
-            let b = ((a / 2.0).floor().max(0.0) as usize).min(bins - 1);
-            counts[b] += 1;
-        }
-    }
+    let counts = dihedral_bins(angles.iter().copied());
     let most = counts.iter().copied().max().unwrap_or(0).max(1);
     let mut img = Image::new(w, h, [255, 255, 255]);
     let x_of = |deg: f64| left + ((deg / 180.0 * f64::from(plot_w)).round() as u32).min(plot_w);
@@ -809,6 +802,18 @@ fn histogram(angles: &[f64]) -> Image {
     img
 }
 
+/// The six dihedral angles (degrees) of every tetrahedron of `mesh`, in parallel.
+pub fn tet_dihedral_angles(mesh: &TetMesh<'_>) -> Vec<[f64; 6]> {
+    let vertices = mesh.vertices();
+    let corners =
+        |t: &[u32; 4]| t.map(|i| vertices.get(i as usize).copied().unwrap_or([f64::NAN; 3]));
+    mesh.tets()
+        .par_iter()
+        .with_min_len(1024)
+        .map(|t| dihedral_angles(&corners(t)))
+        .collect()
+}
+
 /// The pictures of a tet mesh: per slice `tets-quality-A-K.png` (each tetrahedron cut by the
 /// plane coloured by its minimum dihedral angle, sequential, 0° … 70.53°) and
 /// `tets-generation-A-K.png` (by refinement generation, categorical colours), with the cut's
@@ -817,13 +822,7 @@ fn histogram(angles: &[f64]) -> Image {
 pub fn tet_pictures(mesh: &TetMesh<'_>, options: &SliceOptions) -> Vec<Picture> {
     let vertices = mesh.vertices();
     let tets = mesh.tets();
-    let corners =
-        |t: &[u32; 4]| t.map(|i| vertices.get(i as usize).copied().unwrap_or([f64::NAN; 3]));
-    let angles: Vec<[f64; 6]> = tets
-        .par_iter()
-        .with_min_len(1024)
-        .map(|t| dihedral_angles(&corners(t)))
-        .collect();
+    let angles = tet_dihedral_angles(mesh);
     let quality: Vec<f64> = angles
         .iter()
         .map(|a| a.iter().copied().fold(f64::INFINITY, f64::min))

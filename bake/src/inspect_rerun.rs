@@ -38,7 +38,7 @@ use seam_formats::hp_sdf::HpSdfView;
 use seam_formats::tet_mesh::{GENERATION_MASK, TetMesh};
 use seam_formats::{AssetKind, Container};
 use seam_runtime::boundary::DensityMapRef;
-use seam_runtime::tet_quality::{REGULAR_DIHEDRAL_DEG, dihedral_angles};
+use seam_runtime::tet_quality::REGULAR_DIHEDRAL_DEG;
 
 use crate::inspect::{self, Picture, SliceOptions, categorical, sequential};
 use crate::inspect_scene::{self, CellBox, SurfaceMesh};
@@ -402,10 +402,7 @@ fn record_tets(
         &inspect_scene::boundary_surface(vertices, mesh.boundary()),
         None,
     )?;
-    let angles: Vec<[f64; 6]> = tets
-        .iter()
-        .map(|t| dihedral_angles(&t.map(|i| vertices[i as usize])))
-        .collect();
+    let angles = inspect::tet_dihedral_angles(mesh);
     let shrunk = inspect_scene::shrunken_tets(vertices, tets, 0.8);
     let per_tet = |colour: &dyn Fn(usize) -> [u8; 3]| -> Vec<Color> {
         (0..tets.len())
@@ -423,11 +420,10 @@ fn record_tets(
     });
     log.surface("tets/generation".to_owned(), &shrunk, Some(generation))?;
     // 2° bins over 0°..180°, as in the PNG histogram.
-    let mut counts = vec![0u64; 90];
-    for a in angles.iter().flatten().filter(|a| a.is_finite()) {
-        counts[((a / 2.0).floor().max(0.0) as usize).min(89)] += 1;
-    }
-    let centres = (0..90).map(|b| 2.0 * b as f64 + 1.0).collect();
+    let counts = inspect::dihedral_bins(angles.iter().flatten().copied());
+    let centres = (0..inspect::DIHEDRAL_BINS)
+        .map(|b| 2.0 * b as f64 + 1.0)
+        .collect();
     log.bars("tets/histogram/dihedral".to_owned(), centres, counts)?;
     if let Some(source) = &options.mesh {
         log.source_mesh("tets", source, |p| p)?;
