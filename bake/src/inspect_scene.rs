@@ -353,19 +353,20 @@ pub fn boundary_surface(vertices: &[[f64; 3]], boundary: &[[u32; 3]]) -> Surface
     let mut out = SurfaceMesh::default();
     let mut normals: Vec<Vector3<f64>> = Vec::new();
     for tri in boundary {
-        let mut t = [0u32; 3];
-        for (k, &v) in tri.iter().enumerate() {
-            let Some(p) = vertices.get(v as usize) else {
-                continue;
-            };
+        // A triangle naming a vertex that does not exist is left out (the indexing below is
+        // then in range).
+        if tri.iter().any(|&v| v as usize >= vertices.len()) {
+            continue;
+        }
+        let [a, b, c] = tri.map(|v| vertices[v as usize]);
+        let t = tri.map(|v| {
             if remap[v as usize] == u32::MAX {
                 remap[v as usize] = out.positions.len() as u32;
-                out.positions.push(p.map(|x| x as f32));
+                out.positions.push(vertices[v as usize].map(|x| x as f32));
                 normals.push(Vector3::zeros());
             }
-            t[k] = remap[v as usize];
-        }
-        let [a, b, c] = tri.map(|v| vertices.get(v as usize).copied().unwrap_or([0.0; 3]));
+            remap[v as usize]
+        });
         let n = triangle_normal(a, b, c);
         for &i in &t {
             normals[i as usize] += n;
@@ -501,6 +502,9 @@ mod tests {
         assert!((mesh.signed_volume() - exact).abs() < 1e-7);
         let b = boundary_surface(&v, &[[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]]);
         assert_eq!(b.positions.len(), 4);
+        // A triangle naming a missing vertex is left out, not a panic.
+        let bad = boundary_surface(&v, &[[7, 2, 3], [1, 2, 3]]);
+        assert_eq!((bad.triangles.len(), bad.positions.len()), (1, 3));
         assert!((b.signed_volume() - 1.0 / 6.0).abs() < 1e-7);
     }
 
