@@ -531,6 +531,14 @@ fn integrate_node(
 /// Nodes integrated between two progress reports.
 const PROGRESS_CHUNK: usize = 4096;
 
+/// Φ of a density map's model (Sect. 7.4) from the geometry's own signed distance `raw`:
+/// the sign flipped for a container (`invert`, the fluid inside the mesh), the surface offset
+/// outward by `thickness`. Scene set-up (`simulation`) uses it too, to compare particles with
+/// the exact geometry.
+pub fn fluid_side(raw: f64, invert: bool, thickness: f64) -> f64 {
+    (if invert { -raw } else { raw }) - thickness
+}
+
 /// The boundary density ρB(x) of Eq. 7.5 by direct adaptive integration of `phi` (the
 /// model's signed distance, the same function a bake takes), without a map: the reference a
 /// density map approximates, and the slow path it replaces. `tolerance` is relative to
@@ -597,9 +605,7 @@ pub fn bake(
             "the boundary's bounds {bounds:?} are empty"
         )));
     }
-    // Φ of the model: sign flipped for containers, surface offset by the thickness.
-    let sign = if o.invert { -1.0 } else { 1.0 };
-    let model = |p: [f64; 3]| sign * exact.distance(p) - o.thickness;
+    let model = |p: [f64; 3]| fluid_side(exact.distance(p), o.invert, o.thickness);
     // Grid over the bounds padded by 2r + |T| and one cell.
     let (lattice, domain) = {
         let pad_base = 2.0 * r + o.thickness.abs();
@@ -676,7 +682,7 @@ pub fn bake(
             exact.distances(&pts, &mut vals);
             ids.into_iter()
                 .zip(vals)
-                .map(|(c, v)| (c, sign * v - o.thickness))
+                .map(|(c, v)| (c, fluid_side(v, o.invert, o.thickness)))
                 .collect()
         })
         .collect();
@@ -711,7 +717,7 @@ pub fn bake(
             let mut v = vec![0.0; positions.len()];
             exact.distances(positions, &mut v);
             for (slot, d) in out.iter_mut().zip(v) {
-                *slot = [sign * d - o.thickness, 0.0];
+                *slot = [fluid_side(d, o.invert, o.thickness), 0.0];
             }
         },
     );

@@ -28,7 +28,7 @@ use seam_runtime::rigid_body::{BodyId, Joint, MassProperties, RigidBody};
 use seam_runtime::sdf::HpSdf;
 use serde_json::json;
 
-use crate::density_bake::{self, CellSpec, CubatureRule, DensityOptions};
+use crate::density_bake::{self, CellSpec, CubatureRule, DensityOptions, fluid_side};
 use crate::distance::{MeshDistance, SignMode};
 use crate::hp_fit::SignedDistance;
 use crate::mesh::TriangleMesh;
@@ -174,7 +174,7 @@ impl Simulation {
             let fluid_phi = exact.as_ref().map(|(e, bounds)| {
                 let phi = move |p: [f64; 3]| {
                     let raw = e.distance(p);
-                    (if invert { -raw } else { raw }) - thickness
+                    fluid_side(raw, invert, thickness)
                 };
                 let wall = spec.motion.dynamic_wall(rp).unwrap_or(0.0);
                 let pad = thickness.abs() + wall + 4.0 * rp;
@@ -336,7 +336,7 @@ impl Simulation {
                 .all(|((b, e), dynamic)| match e {
                     Some((d, thickness, invert)) => {
                         let raw = d.distance(local(b, x).coords.into());
-                        let phi = if *invert { -raw } else { raw } - thickness;
+                        let phi = fluid_side(raw, *invert, *thickness);
                         match dynamic {
                             Some(wall) => phi >= clearance || phi <= -wall - clearance,
                             None => phi >= 0.0,
@@ -381,7 +381,7 @@ impl Simulation {
         let b = self.solver.boundaries.get(index)?;
         let local = b.rotation.inverse_transform_vector(&(x - b.translation));
         let raw = exact.distance([local.x, local.y, local.z]);
-        Some(if *invert { -raw } else { raw } - thickness)
+        Some(fluid_side(raw, *invert, *thickness))
     }
 
     /// One step of the solver, after applying the density schedules of dynamic bodies at the
