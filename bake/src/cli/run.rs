@@ -66,17 +66,15 @@ pub(crate) struct RunSummary {
 }
 
 pub(crate) fn run(args: &Args) -> CliResult {
-    if let Some(rrd) = &args.rrd
-        && !cfg!(feature = "rerun")
-    {
-        return Err(Failure::input(anyhow::anyhow!(
-            "this seam was built without rerun recordings, so it cannot write {}; rebuild it \
-with the cargo feature `rerun` (`cargo install --path bake --features rerun`), or drop --rrd",
-            rrd.display()
-        )));
-    }
+    // Refuse a recording that cannot be written before baking or creating anything.
     if let Some(rrd) = &args.rrd {
-        // Refuse before baking or creating anything.
+        if !cfg!(feature = "rerun") {
+            return Err(Failure::input(anyhow::anyhow!(
+                "this seam was built without rerun recordings, so it cannot write {}; rebuild \
+it with the cargo feature `rerun` (`cargo install --path bake --features rerun`), or drop --rrd",
+                rrd.display()
+            )));
+        }
         let dir = rrd
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
