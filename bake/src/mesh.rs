@@ -302,9 +302,10 @@ fn obj_problem_line(bytes: &[u8]) -> Option<String> {
 /// `endloop`, `endfacet` or `endsolid`; in a binary file the triangle count of the header
 /// against the file's length.
 fn stl_problem(bytes: &[u8]) -> Option<String> {
-    let ascii = bytes.trim_ascii_start().starts_with(b"solid")
-        && std::str::from_utf8(bytes).is_ok_and(|t| t.lines().any(|l| l.trim() == "outer loop"));
-    if !ascii {
+    let ascii = std::str::from_utf8(bytes).ok().filter(|t| {
+        t.trim_start().starts_with("solid") && t.lines().any(|l| l.trim() == "outer loop")
+    });
+    let Some(text) = ascii else {
         if bytes.len() < 84 {
             return Some(format!(
                 "binary STL: {} bytes, shorter than the 84-byte header",
@@ -320,8 +321,7 @@ bytes",
                 bytes.len()
             )
         });
-    }
-    let text = String::from_utf8_lossy(bytes);
+    };
     let floats =
         |words: &[&str]| words.len() == 3 && words.iter().all(|w| w.parse::<f32>().is_ok());
     for (n, line) in text.lines().enumerate() {
