@@ -20,8 +20,8 @@
 //!   adjacency, outward boundary, refinement state words).
 //!
 //! The byte layout and the versioning rules are in `docs/format.md`; this crate is their
-//! reference implementation. It is the only crate of Seam that contains `unsafe` (one block,
-//! the memory map, in `storage.rs`).
+//! reference implementation. It is the only crate of Seam that contains `unsafe`:
+//! the memory map in `storage.rs` and the two-lane arithmetic of lookups in [`lanes`].
 //!
 //! ```
 //! use seam_formats::{Aabb, Container, Manifest};
@@ -51,6 +51,7 @@ pub mod error;
 pub mod geometry;
 pub mod hp_sdf;
 pub mod kind;
+pub mod lanes;
 pub mod layout;
 pub mod manifest;
 pub mod section;

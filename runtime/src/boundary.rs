@@ -18,10 +18,11 @@ use rayon::prelude::*;
 use seam_formats::density_map::{
     BRICK, BRICK_OWNERS, DensityMapView, NO_SLOT, NodeValues, OWNED, brick_counts,
 };
+use seam_formats::lanes::F64x2;
 use seam_formats::{Aabb, Container, Result};
 use yoke::{Yoke, Yokeable};
 
-use crate::serendipity::{self, NODES};
+use crate::serendipity::{self, Lanes};
 
 /// The fields of a density map at one point.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,21 +116,10 @@ impl<'a> DensityMapRef<'a> {
         self.view.bricks().get(idx).copied().unwrap_or(NO_SLOT)
     }
 
-    /// Index of the first value of owner `owner` (validated to exist for kept cells).
+    /// The kept cell containing `x`, the isoparametric coordinates of `x` in it, and the slot
+    /// of the cell's brick.
     #[inline(always)]
-    fn owner_base(&self, owner: [usize; 3]) -> Option<usize> {
-        let slot = self.slot_of(owner);
-        if slot == NO_SLOT {
-            return None;
-        }
-        let l = [owner[0] % BRICK, owner[1] % BRICK, owner[2] % BRICK];
-        let local = l[0] + BRICK * (l[1] + BRICK * l[2]);
-        Some((slot as usize * BRICK_OWNERS + local) * OWNED * self.fields)
-    }
-
-    /// The kept cell containing `x` and the isoparametric coordinates of `x` in it.
-    #[inline(always)]
-    fn locate(&self, x: [f64; 3]) -> Option<([usize; 3], [f64; 3])> {
+    fn locate(&self, x: [f64; 3]) -> Option<([usize; 3], [f64; 3], u32)> {
         let mut cell = [0usize; 3];
         let mut t = [0.0; 3];
         for a in 0..3 {
@@ -147,98 +137,118 @@ impl<'a> DensityMapRef<'a> {
         }
         let bit = cell[0] % BRICK + BRICK * (cell[1] % BRICK + BRICK * (cell[2] % BRICK));
         let mask = self.view.kept().get(slot as usize).copied().unwrap_or(0);
-        (mask >> bit & 1 == 1).then_some((cell, t))
+        (mask >> bit & 1 == 1).then_some((cell, t, slot))
     }
 
-    /// The 32 node values (element node order) of the first `F` fields of `cell`, read owner
-    /// by owner straight from the node section (one owner's 7 nodes are contiguous).
+    /// The blocks of the 8 owners of `cell` (`d = dx + 2 dy + 4 dz`): `OWNED` nodes of `NF`
+    /// values each. `slot` is the slot of the cell's own brick (owner 0's). `None` only for an
+    /// owner that is not stored, which validation rules out for kept cells.
+    ///
+    /// Owner `d` lies in the cell's brick or, along each axis where the cell sits on the
+    /// brick's last layer and `d` steps forward, in the next brick: the brick index and the
+    /// owner's place in its brick follow from the cell's with a carry per axis, and only
+    /// the slot is read from the `bricks` table. A brick that is not stored has slot
+    /// `NO_SLOT`, whose block lies far beyond the node section, so the range check that
+    /// every block passes also refuses it.
     #[inline(always)]
-    fn gather<T: Copy + Into<f64>, const F: usize>(
+    fn owners<'v, T, const NF: usize>(
         &self,
-        v: &[T],
+        v: &'v [T],
         cell: [usize; 3],
-    ) -> [[f64; NODES]; F] {
-        // The stride as a constant, so that every index into an owner's block is checked at
-        // compile time.
-        if self.fields >= 3 {
-            self.gather_strided::<T, F, 3>(v, cell)
+        slot: u32,
+    ) -> Option<[&'v [[T; NF]; OWNED]; 8]> {
+        let (nodes, _) = v.as_chunks::<NF>();
+        let local = cell.map(|c| c % BRICK);
+        let brick = cell.map(|c| c / BRICK);
+        let first = brick[0] + self.counts[0] * (brick[1] + self.counts[1] * brick[2]);
+        let at = (first, local, slot);
+        Some([
+            self.owner_block::<T, NF, 0>(nodes, at)?,
+            self.owner_block::<T, NF, 1>(nodes, at)?,
+            self.owner_block::<T, NF, 2>(nodes, at)?,
+            self.owner_block::<T, NF, 3>(nodes, at)?,
+            self.owner_block::<T, NF, 4>(nodes, at)?,
+            self.owner_block::<T, NF, 5>(nodes, at)?,
+            self.owner_block::<T, NF, 6>(nodes, at)?,
+            self.owner_block::<T, NF, 7>(nodes, at)?,
+        ])
+    }
+
+    /// The block of owner `D` of the cell at `(first, local, slot)`: the index of the cell's
+    /// brick, the cell's place in it, and the brick's slot ([`Self::owners`]).
+    #[inline(always)]
+    fn owner_block<'v, T, const NF: usize, const D: usize>(
+        &self,
+        nodes: &'v [[T; NF]],
+        (first, local, slot): (usize, [usize; 3], u32),
+    ) -> Option<&'v [[T; NF]; OWNED]> {
+        let step = [1, self.counts[0], self.counts[0] * self.counts[1]];
+        let (mut index, mut place) = (first, 0);
+        for a in 0..3 {
+            let l = local[a] + (D >> a & 1);
+            index += (l / BRICK) * step[a];
+            place += (l % BRICK) * [1, BRICK, BRICK * BRICK][a];
+        }
+        let s = if D == 0 {
+            slot
         } else {
-            self.gather_strided::<T, F, 2>(v, cell)
-        }
+            *self.view.bricks().get(index)?
+        };
+        let base = (s as usize * BRICK_OWNERS + place) * OWNED;
+        nodes.get(base..)?.first_chunk::<OWNED>()
     }
 
-    /// [`Self::gather`] for `NF` values per node.
+    /// The fields in the lanes of `L`, and with `G` their gradients (isoparametric), at `t`
+    /// in `cell`, for `NF` values per node stored as `T`.
+    ///
+    /// The 32 node values are read in place from the 8 owners' blocks: corner `d` is node 0
+    /// of owner `d`; the x-edge pair of edge `(dy, dz)` nodes 1, 2 of owner `(0, dy, dz)`;
+    /// the y-edges nodes 3, 4 of `(dx, 0, dz)`; the z-edges nodes 5, 6 of `(dx, dy, 0)`.
     #[inline(always)]
-    fn gather_strided<T: Copy + Into<f64>, const F: usize, const NF: usize>(
+    fn interpolate<T: Copy + Into<f64>, L: NodeLanes, const NF: usize, const G: bool>(
         &self,
         v: &[T],
-        cell: [usize; 3],
-    ) -> [[f64; NODES]; F] {
-        let mut out = [[0.0; NODES]; F];
-        for d in 0..8 {
-            let (dx, dy, dz) = (d & 1, d >> 1 & 1, d >> 2 & 1);
-            // Validation guarantees the 8 owners of every kept cell; the checks stay cheap.
-            let Some(base) = self.owner_base([cell[0] + dx, cell[1] + dy, cell[2] + dz]) else {
-                continue;
-            };
-            let Some(owner) = v.get(base..base + OWNED * NF) else {
-                continue;
-            };
-            let mut put = |node: usize, k: usize| {
-                for (f, field) in out.iter_mut().enumerate().take(F.min(NF)) {
-                    field[node] = owner[k * NF + f].into();
-                }
-            };
-            put(d, 0);
-            if dx == 0 {
-                let e = 8 + 2 * (dy + 2 * dz);
-                put(e, 1);
-                put(e + 1, 2);
-            }
-            if dy == 0 {
-                let e = 16 + 2 * (dx + 2 * dz);
-                put(e, 3);
-                put(e + 1, 4);
-            }
-            if dz == 0 {
-                let e = 24 + 2 * (dx + 2 * dy);
-                put(e, 5);
-                put(e + 1, 6);
-            }
-        }
-        out
+        (cell, t, slot): ([usize; 3], [f64; 3], u32),
+    ) -> Option<(L, [L; 3])> {
+        let owners = self.owners::<T, NF>(v, cell, slot)?;
+        let value = |i: usize| {
+            let (d, k) = owner_of_node(i);
+            L::load(&owners[d][k])
+        };
+        Some(serendipity::interpolate_nodes::<L, G>(t, value))
     }
 
-    /// The first `F` fields, and with `G` their gradients (isoparametric), at `t` in `cell`.
+    /// The fields in the lanes of `L`, and with `G` their gradients (isoparametric), at `t`
+    /// in `cell`.
     #[inline(always)]
-    fn fields_at<const F: usize, const G: bool>(
+    fn fields_at<L: NodeLanes, const G: bool>(
         &self,
-        cell: [usize; 3],
-        t: [f64; 3],
-    ) -> ([f64; F], [[f64; 3]; F]) {
-        let nodes = match self.view.nodes() {
-            NodeValues::F32(v) => self.gather::<f32, F>(v, cell),
-            NodeValues::F64(v) => self.gather::<f64, F>(v, cell),
-        };
-        let mut val = [0.0; F];
-        let mut grad = [[0.0; 3]; F];
-        for f in 0..F {
-            (val[f], grad[f]) = serendipity::interpolate::<G>(t, &nodes[f]);
+        at: ([usize; 3], [f64; 3], u32),
+    ) -> Option<(L, [L; 3])> {
+        // The stride as a constant, so that every index into an owner's block is known at
+        // compile time.
+        match (self.view.nodes(), self.fields >= 3) {
+            (NodeValues::F32(v), false) => self.interpolate::<f32, L, 2, G>(v, at),
+            (NodeValues::F32(v), true) => self.interpolate::<f32, L, 3, G>(v, at),
+            (NodeValues::F64(v), false) => self.interpolate::<f64, L, 2, G>(v, at),
+            (NodeValues::F64(v), true) => self.interpolate::<f64, L, 3, G>(v, at),
         }
-        (val, grad)
     }
 
     /// All fields and gradients at `p` (the map's frame, source mesh units).
     #[inline]
     pub fn sample(&self, p: &Point3<f64>) -> BoundarySample {
-        let Some((cell, t)) = self.locate([p.x, p.y, p.z]) else {
+        let Some(at) = self.locate([p.x, p.y, p.z]) else {
             return BoundarySample::OUTSIDE;
         };
-        let (val, grad) = if self.fields >= 3 {
-            self.fields_at::<3, true>(cell, t)
+        // Φ and ρB share one two-lane register; with a volume, three array lanes.
+        let fields = if self.fields >= 3 {
+            self.fields_at::<[f64; 3], true>(at).map(NodeLanes::fields3)
         } else {
-            let (v, g) = self.fields_at::<2, true>(cell, t);
-            ([v[0], v[1], 0.0], [g[0], g[1], [0.0; 3]])
+            self.fields_at::<F64x2, true>(at).map(NodeLanes::fields3)
+        };
+        let Some((val, grad)) = fields else {
+            return BoundarySample::OUTSIDE;
         };
         // dξ/dx = 2/h per axis.
         let s = [
@@ -273,21 +283,21 @@ impl<'a> DensityMapRef<'a> {
     /// The first `F` fields (Φ, then ρB) at `p` without gradients; `None` outside the kept
     /// cells.
     #[inline(always)]
-    fn values<const F: usize>(&self, p: &Point3<f64>) -> Option<[f64; F]> {
-        let (cell, t) = self.locate([p.x, p.y, p.z])?;
-        Some(self.fields_at::<F, false>(cell, t).0)
+    fn values<L: NodeLanes>(&self, p: &Point3<f64>) -> Option<L> {
+        let at = self.locate([p.x, p.y, p.z])?;
+        self.fields_at::<L, false>(at).map(|(v, _)| v)
     }
 
     /// Only Φ at `p` (no gradients), `None` outside the kept cells.
     #[inline]
     pub fn phi(&self, p: &Point3<f64>) -> Option<f64> {
-        self.values::<1>(p).map(|v| v[0])
+        self.values::<[f64; 1]>(p).map(|v| v[0])
     }
 
     /// Only ρB at `p` (cheaper: no gradients).
     #[inline]
     pub fn density(&self, p: &Point3<f64>) -> f64 {
-        self.values::<2>(p).map_or(0.0, |v| v[1].max(0.0))
+        self.values::<F64x2>(p).map_or(0.0, |v| v.second().max(0.0))
     }
 
     /// The fields at `p` for a rigid body whose map frame is rotated by `rotation` and
@@ -313,10 +323,76 @@ impl<'a> DensityMapRef<'a> {
     /// [`DensityMapRef::sample`] for many points, in parallel.
     pub fn sample_many(&self, points: &[Point3<f64>], out: &mut [BoundarySample]) {
         points
-            .par_iter()
-            .zip(out.par_iter_mut())
-            .with_min_len(1024)
-            .for_each(|(p, o)| *o = self.sample(p));
+            .par_chunks(1024)
+            .zip(out.par_chunks_mut(1024))
+            .for_each(|(points, out)| {
+                for (p, o) in points.iter().zip(out) {
+                    *o = self.sample(p);
+                }
+            });
+    }
+}
+
+/// Lane types a lookup can read node values into.
+trait NodeLanes: Lanes {
+    /// The first lanes' fields of one node (`NF ≥ 2` values stored as `T`).
+    fn load<T: Copy + Into<f64>, const NF: usize>(node: &[T; NF]) -> Self;
+    /// The first three lanes of a value and its gradient, per field (zero where the lanes
+    /// end): `([Φ, ρB, V], [∇Φ, ∇ρB, ∇V])`.
+    fn fields3(lanes: (Self, [Self; 3])) -> ([f64; 3], [[f64; 3]; 3]);
+}
+
+impl<const F: usize> NodeLanes for [f64; F] {
+    #[inline(always)]
+    fn load<T: Copy + Into<f64>, const NF: usize>(node: &[T; NF]) -> Self {
+        let mut out = [0.0; F];
+        for (o, &x) in out.iter_mut().zip(node) {
+            *o = x.into();
+        }
+        out
+    }
+    #[inline(always)]
+    fn fields3((value, grad): (Self, [Self; 3])) -> ([f64; 3], [[f64; 3]; 3]) {
+        let lane = |v: &[f64; F], f: usize| v.get(f).copied().unwrap_or(0.0);
+        let mut val = [0.0; 3];
+        let mut g = [[0.0; 3]; 3];
+        for f in 0..3 {
+            val[f] = lane(&value, f);
+            g[f] = [lane(&grad[0], f), lane(&grad[1], f), lane(&grad[2], f)];
+        }
+        (val, g)
+    }
+}
+
+impl NodeLanes for F64x2 {
+    #[inline(always)]
+    fn load<T: Copy + Into<f64>, const NF: usize>(node: &[T; NF]) -> Self {
+        F64x2::new(node[0].into(), node[1].into())
+    }
+    #[inline(always)]
+    fn fields3((value, grad): (Self, [Self; 3])) -> ([f64; 3], [[f64; 3]; 3]) {
+        let [g0, g1, g2] = grad.map(F64x2::to_array);
+        (
+            [value.first(), value.second(), 0.0],
+            [[g0[0], g1[0], g2[0]], [g0[1], g1[1], g2[1]], [0.0; 3]],
+        )
+    }
+}
+
+/// The owner `d = dx + 2 dy + 4 dz` of a cell, and the node slot `k` in that owner's
+/// block, that hold element node `i` (see `seam_formats::density_map`).
+#[inline(always)]
+const fn owner_of_node(i: usize) -> (usize, usize) {
+    if i < 8 {
+        return (i, 0);
+    }
+    // Edge `e` of the edges along `axis`; its bits are the other two axes' offsets.
+    let (axis, e, s) = ((i - 8) / 8, (i - 8) % 8 / 2, i % 2);
+    let (b0, b1) = (e & 1, e >> 1);
+    match axis {
+        0 => (2 * b0 + 4 * b1, 1 + s),
+        1 => (b0 + 4 * b1, 3 + s),
+        _ => (b0 + 2 * b1, 5 + s),
     }
 }
 

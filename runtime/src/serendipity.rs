@@ -13,6 +13,8 @@
 //! the serendipity space (complete cubics and more), so the interpolant is C⁰ across shared
 //! faces and third-order accurate.
 
+use seam_formats::lanes::F64x2;
+
 /// Number of nodes of the element.
 pub const NODES: usize = 32;
 
@@ -130,11 +132,7 @@ pub fn shape_functions_with_gradients(x: [f64; 3]) -> ([f64; NODES], [[f64; 3]; 
 /// The interpolant `Σᵢ Nᵢ(x) vᵢ` of node values `v` (element node order) at `x`, and with
 /// `GRAD` its gradient (isoparametric), without forming the 32 shape functions.
 ///
-/// The shape functions factor per axis (Eq. 7.7–7.8), so the sum splits into a trilinear
-/// blend `A` of the corner values times `(9|x|² − 19)/64`, and per axis a bilinear blend
-/// `B₀, B₁` of that axis' edge values (one per edge node position) times
-/// `9/64 (1 − x²)(1 ∓ 3x)`. That costs about a third of the flops of the shape-function form,
-/// and the gradient comes from the same factors.
+/// One field of [`interpolate_fields`].
 ///
 /// ```
 /// use seam_runtime::serendipity::{NODES, interpolate, node, shape_functions};
@@ -149,62 +147,218 @@ pub fn shape_functions_with_gradients(x: [f64; 3]) -> ([f64; NODES], [[f64; 3]; 
 /// ```
 #[inline(always)]
 pub fn interpolate<const GRAD: bool>(x: [f64; 3], v: &[f64; NODES]) -> (f64, [f64; 3]) {
-    let l = x.map(|t| [1.0 - t, 1.0 + t]);
-    const DL: [f64; 2] = [-1.0, 1.0];
-    // Corners: trilinear blend A and its derivatives.
-    let mut a = 0.0;
-    let mut da = [0.0; 3];
-    for (d, &vd) in v.iter().enumerate().take(8) {
-        let (bx, by, bz) = (d & 1, d >> 1 & 1, d >> 2 & 1);
-        a += vd * l[0][bx] * l[1][by] * l[2][bz];
-        if GRAD {
-            da[0] += vd * DL[bx] * l[1][by] * l[2][bz];
-            da[1] += vd * l[0][bx] * DL[by] * l[2][bz];
-            da[2] += vd * l[0][bx] * l[1][by] * DL[bz];
-        }
+    let (value, grad) = interpolate_fields::<1, GRAD>(x, &v.map(|vi| [vi]));
+    (value[0], grad[0])
+}
+
+/// Values of one or more fields side by side: every operation of an interpolation acts on
+/// all lanes with the same scalar factors, so several fields cost about as much as one
+/// where the lanes share a vector register ([`F64x2`]).
+pub trait Lanes: Copy {
+    /// All lanes zero.
+    fn zero() -> Self;
+    /// Lane-wise sum.
+    fn plus(self, o: Self) -> Self;
+    /// Lane-wise difference.
+    fn minus(self, o: Self) -> Self;
+    /// Every lane times `s`.
+    fn times(self, s: f64) -> Self;
+}
+
+impl<const F: usize> Lanes for [f64; F] {
+    #[inline(always)]
+    fn zero() -> Self {
+        [0.0; F]
     }
-    let r2 = 9.0 * (x[0] * x[0] + x[1] * x[1] + x[2] * x[2]) - 19.0;
-    let mut value = a * r2 / 64.0;
-    let mut grad = [0.0; 3];
+    #[inline(always)]
+    fn plus(mut self, o: Self) -> Self {
+        for f in 0..F {
+            self[f] += o[f];
+        }
+        self
+    }
+    #[inline(always)]
+    fn minus(mut self, o: Self) -> Self {
+        for f in 0..F {
+            self[f] -= o[f];
+        }
+        self
+    }
+    #[inline(always)]
+    fn times(mut self, s: f64) -> Self {
+        for v in &mut self {
+            *v *= s;
+        }
+        self
+    }
+}
+
+impl Lanes for F64x2 {
+    #[inline(always)]
+    fn zero() -> Self {
+        F64x2::splat(0.0)
+    }
+    #[inline(always)]
+    fn plus(self, o: Self) -> Self {
+        self.add(o)
+    }
+    #[inline(always)]
+    fn minus(self, o: Self) -> Self {
+        self.sub(o)
+    }
+    #[inline(always)]
+    fn times(self, s: f64) -> Self {
+        self.mul(F64x2::splat(s))
+    }
+}
+
+/// `a (1 − t) + b (1 + t)`: one linear blend of a tensor-product reduction.
+#[inline(always)]
+fn blend<L: Lanes>(a: L, b: L, t: f64) -> L {
+    a.plus(b).plus(b.minus(a).times(t))
+}
+
+/// The bilinear blend of four values `w[bp + 2 bq]` at `(tp, tq)` and, with `GRAD`, its two
+/// derivatives.
+#[inline(always)]
+fn bilinear<L: Lanes, const GRAD: bool>(w: [L; 4], tp: f64, tq: f64) -> (L, L, L) {
+    let lo = blend(w[0], w[1], tp);
+    let hi = blend(w[2], w[3], tp);
+    let value = blend(lo, hi, tq);
+    if !GRAD {
+        return (value, L::zero(), L::zero());
+    }
+    let dp = blend(w[1].minus(w[0]), w[3].minus(w[2]), tq);
+    (value, dp, hi.minus(lo))
+}
+
+/// The interpolants of `F` fields at once, node values `v[node][field]` (element node order),
+/// at `x`, and with `GRAD` their gradients (isoparametric), without forming the 32 shape
+/// functions ([`interpolate_nodes`] with array lanes).
+///
+/// ```
+/// use seam_runtime::serendipity::{NODES, interpolate, interpolate_fields};
+/// let v: [[f64; 2]; NODES] = std::array::from_fn(|i| [(i as f64).sin(), (i as f64).cos()]);
+/// let x = [0.2, -0.5, 0.7];
+/// let (both, grads) = interpolate_fields::<2, true>(x, &v);
+/// let (first, grad) = interpolate::<true>(x, &v.map(|n| n[0]));
+/// assert!((both[0] - first).abs() < 1e-14 && (grads[0][2] - grad[2]).abs() < 1e-13);
+/// ```
+#[inline(always)]
+pub fn interpolate_fields<const F: usize, const GRAD: bool>(
+    x: [f64; 3],
+    v: &[[f64; F]; NODES],
+) -> ([f64; F], [[f64; 3]; F]) {
+    let (value, g) = interpolate_nodes::<[f64; F], GRAD>(x, |i| v[i]);
+    let mut grad = [[0.0; 3]; F];
+    for (f, gf) in grad.iter_mut().enumerate() {
+        *gf = [g[0][f], g[1][f], g[2][f]];
+    }
+    (value, grad)
+}
+
+/// The interpolant of node values `node_value(i)` (element node order, any [`Lanes`]) at
+/// `x`, and with `GRAD` its gradient (isoparametric) as `[∂/∂ξ, ∂/∂η, ∂/∂ζ]`.
+///
+/// The shape functions factor per axis (Eq. 7.7–7.8), so the sum splits into a trilinear
+/// blend `A` of the corner values times `(9|x|² − 19)/64`, and per axis a bilinear blend of
+/// that axis' edge values, each edge's pair first combined with `(1 ∓ 3x)`, times
+/// `9/64 (1 − x²)`. Both blends are tensor-product reductions, one axis at a time, and the
+/// gradient comes from the same partial sums: about a sixth of the flops of the
+/// shape-function form. The values are read through `node_value` so that a caller can read
+/// them in place, wherever its storage keeps them; every call has a constant `i` once
+/// inlined.
+///
+/// ```
+/// use seam_formats::lanes::F64x2;
+/// use seam_runtime::serendipity::{NODES, interpolate_fields, interpolate_nodes};
+/// let v: [[f64; 2]; NODES] = std::array::from_fn(|i| [i as f64, (i as f64).sqrt()]);
+/// let x = [0.3, 0.1, -0.2];
+/// let (value, grad) = interpolate_fields::<2, true>(x, &v);
+/// let (pair, pair_grad) = interpolate_nodes::<F64x2, true>(x, |i| F64x2::new(v[i][0], v[i][1]));
+/// // The same operations in the same order: the same bits.
+/// assert_eq!(pair.to_array(), value);
+/// assert_eq!(pair_grad[2].to_array(), [grad[0][2], grad[1][2]]);
+/// ```
+#[inline(always)]
+pub fn interpolate_nodes<L: Lanes, const GRAD: bool>(
+    x: [f64; 3],
+    node_value: impl Fn(usize) -> L,
+) -> (L, [L; 3]) {
+    let v = |i: usize| node_value(i);
+    let [tx, ty, tz] = x;
+    // Corners: trilinear blend A, reduced along x, then y, then z.
+    let corner = [v(0), v(1), v(2), v(3), v(4), v(5), v(6), v(7)];
+    let ax = [
+        blend(corner[0], corner[1], tx),
+        blend(corner[2], corner[3], tx),
+        blend(corner[4], corner[5], tx),
+        blend(corner[6], corner[7], tx),
+    ];
+    let ay = [blend(ax[0], ax[1], ty), blend(ax[2], ax[3], ty)];
+    let a = blend(ay[0], ay[1], tz);
+    let r2 = 9.0 * (tx * tx + ty * ty + tz * tz) - 19.0;
+    let mut value = a.times(r2 / 64.0);
+    let mut grad = [L::zero(); 3];
     if GRAD {
+        let dx = [
+            corner[1].minus(corner[0]),
+            corner[3].minus(corner[2]),
+            corner[5].minus(corner[4]),
+            corner[7].minus(corner[6]),
+        ];
+        let dxy = [blend(dx[0], dx[1], ty), blend(dx[2], dx[3], ty)];
+        let da = [
+            blend(dxy[0], dxy[1], tz),
+            blend(ax[1].minus(ax[0]), ax[3].minus(ax[2]), tz),
+            ay[1].minus(ay[0]),
+        ];
         for k in 0..3 {
-            grad[k] = (da[k] * r2 + a * 18.0 * x[k]) / 64.0;
+            grad[k] = da[k].times(r2).plus(a.times(18.0 * x[k])).times(1.0 / 64.0);
         }
     }
     // Edges along each axis: the other two axes in increasing order name the edge.
-    for axis in 0..3 {
-        let (p, q) = match axis {
-            0 => (1, 2),
-            1 => (0, 2),
-            _ => (0, 1),
-        };
-        let mut b = [0.0; 2];
-        let mut db = [[0.0; 2]; 2];
-        for e in 0..4 {
-            let (bp, bq) = (e & 1, e >> 1 & 1);
-            let w = l[p][bp] * l[q][bq];
-            for (s, bs) in b.iter_mut().enumerate() {
-                let ve = v[8 + 8 * axis + 2 * e + s];
-                *bs += ve * w;
-                if GRAD {
-                    db[s][0] += ve * DL[bp] * l[q][bq];
-                    db[s][1] += ve * l[p][bp] * DL[bq];
-                }
-            }
-        }
-        let t = x[axis];
-        let quad = 1.0 - t * t;
-        let (c0, c1) = (1.0 - 3.0 * t, 1.0 + 3.0 * t);
-        let k = 9.0 / 64.0;
-        let blend = c0 * b[0] + c1 * b[1];
-        value += k * quad * blend;
-        if GRAD {
-            grad[axis] += k * (-2.0 * t * blend + quad * 3.0 * (b[1] - b[0]));
-            grad[p] += k * quad * (c0 * db[0][0] + c1 * db[1][0]);
-            grad[q] += k * quad * (c0 * db[0][1] + c1 * db[1][1]);
-        }
-    }
+    edges::<L, GRAD>(0, (1, 2), x, &v, &mut value, &mut grad);
+    edges::<L, GRAD>(1, (0, 2), x, &v, &mut value, &mut grad);
+    edges::<L, GRAD>(2, (0, 1), x, &v, &mut value, &mut grad);
     (value, grad)
+}
+
+/// The edge terms of the edges along `axis` (the other axes `(p, q)`, increasing) added to
+/// `value` and, with `GRAD`, to `grad`; a function so that each of its three uses is
+/// unrolled with constant axes.
+#[inline(always)]
+fn edges<L: Lanes, const GRAD: bool>(
+    axis: usize,
+    (p, q): (usize, usize),
+    x: [f64; 3],
+    v: &impl Fn(usize) -> L,
+    value: &mut L,
+    grad: &mut [L; 3],
+) {
+    const K: f64 = 9.0 / 64.0;
+    let t = x[axis];
+    let (c0, c1) = (1.0 - 3.0 * t, 1.0 + 3.0 * t);
+    let quad = 1.0 - t * t;
+    // The edge pairs of this axis, `pair[e] = [node at −⅓, node at +⅓]`.
+    let b = 8 + 8 * axis;
+    let pair = [
+        [v(b), v(b + 1)],
+        [v(b + 2), v(b + 3)],
+        [v(b + 4), v(b + 5)],
+        [v(b + 6), v(b + 7)],
+    ];
+    // Per edge: the pair's blend along the axis, and its slope (for the axis derivative).
+    let u = pair.map(|[n0, n1]| n0.times(c0).plus(n1.times(c1)));
+    let (bu, dup, duq) = bilinear::<L, GRAD>(u, x[p], x[q]);
+    *value = value.plus(bu.times(K * quad));
+    if GRAD {
+        let w = pair.map(|[n0, n1]| n1.minus(n0));
+        let (bw, _, _) = bilinear::<L, false>(w, x[p], x[q]);
+        grad[axis] = grad[axis].plus(bu.times(-2.0 * t).plus(bw.times(quad * 3.0)).times(K));
+        grad[p] = grad[p].plus(dup.times(K * quad));
+        grad[q] = grad[q].plus(duq.times(K * quad));
+    }
 }
 
 #[cfg(test)]
