@@ -4,7 +4,7 @@
 //! cargo run --release -p seam-benches --example density_results -- EXPERIMENT [MESH_DIR]
 //! ```
 //!
-//! EXPERIMENT is `linear-cubic`, `bunny`, `dragon` or `all`; MESH_DIR defaults to
+//! EXPERIMENT is `linear-cubic`, `linear-cubic-2d`, `bunny`, `dragon` or `all`; MESH_DIR defaults to
 //! `../shared/assets/meshes`. Markdown goes to standard output, the plot to
 //! `docs/results/density-linear-vs-cubic.png`.
 
@@ -22,7 +22,9 @@ use seam_bake::mesh::TriangleMesh;
 use seam_bake::sdf_bake;
 use seam_formats::{Aabb, Container, Manifest};
 use seam_runtime::boundary::DensityMapRef;
-use seam_tests::density_reference::sphere_density;
+use seam_tests::density_reference::{
+    circle_density, serendipity_12, serendipity_12_node, sphere_density,
+};
 
 type Res<T = ()> = Result<T, Box<dyn std::error::Error>>;
 
@@ -40,6 +42,9 @@ fn main() -> Res {
     let all = what == "all";
     if all || what == "linear-cubic" {
         linear_cubic()?;
+    }
+    if all || what == "linear-cubic-2d" {
+        linear_cubic_2d()?;
     }
     if all || what == "bunny" {
         bunny(&meshes)?;
@@ -193,11 +198,168 @@ against the analytic reference; relative error |e|/ρ0.\n"
     Ok(())
 }
 
+/// The thesis' 2-D experiment ("Linear vs. Cubic Density Maps"): the solid disc of radius 1,
+/// r = 0.1, over [−1.3, 1.3]²; cubic: 12-node serendipity cells of exact node values; linear:
+/// bilinear cells of exact node values on a lattice with the same node count.
+fn linear_cubic_2d() -> Res {
+    let (radius, r) = (1.0, 0.1);
+    let (lo_d, hi_d, samples) = (0.6, 1.5, 8192);
+    let t = Instant::now();
+    let table: Vec<f64> = (0..=samples)
+        .map(|i| {
+            circle_density(
+                lo_d + (hi_d - lo_d) * i as f64 / samples as f64,
+                radius,
+                r,
+                RHO0,
+            )
+        })
+        .collect();
+    let table_secs = t.elapsed().as_secs_f64();
+    let reference = |p: [f64; 2]| {
+        let d = (p[0] * p[0] + p[1] * p[1]).sqrt();
+        if d >= radius + 2.0 * r {
+            return 0.0;
+        }
+        let u = ((d - lo_d) / (hi_d - lo_d) * samples as f64).clamp(0.0, samples as f64 - 1e-9);
+        let i = u as usize;
+        table[i] + (u - i as f64) * (table[i + 1] - table[i])
+    };
+    let (min, side) = (-1.3, 2.6);
+    let points = {
+        let mut state = 0x9e3779b97f4a7c15u64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pts = Vec::with_capacity(20_000);
+        while pts.len() < 20_000 {
+            let p = [min + side * uniform(), min + side * uniform()];
+            let phi = (p[0] * p[0] + p[1] * p[1]).sqrt() - radius;
+            if phi > -r && phi < 2.0 * r {
+                pts.push(p);
+            }
+        }
+        pts
+    };
+    // Cubic: cell of p, local coordinates, the 12 nodes' exact values.
+    let cubic = |n: usize, p: [f64; 2]| {
+        let h = side / n as f64;
+        let mut cell = [0usize; 2];
+        let mut x = [0.0; 2];
+        for a in 0..2 {
+            let u = ((p[a] - min) / h).clamp(0.0, n as f64 - 1e-9);
+            cell[a] = u as usize;
+            x[a] = 2.0 * (u - cell[a] as f64) - 1.0;
+        }
+        let shape = serendipity_12(x[0], x[1]);
+        (0..12)
+            .map(|i| {
+                let q = serendipity_12_node(i);
+                let at = [0, 1].map(|a| min + h * (cell[a] as f64 + 0.5 * (q[a] + 1.0)));
+                shape[i] * reference(at)
+            })
+            .sum::<f64>()
+    };
+    let bilinear = |m: usize, p: [f64; 2]| {
+        let h = side / m as f64;
+        let mut cell = [0usize; 2];
+        let mut x = [0.0; 2];
+        for a in 0..2 {
+            let u = ((p[a] - min) / h).clamp(0.0, m as f64 - 1e-9);
+            cell[a] = u as usize;
+            x[a] = u - cell[a] as f64;
+        }
+        let at = |i: usize, j: usize| {
+            reference([
+                min + h * (cell[0] + i) as f64,
+                min + h * (cell[1] + j) as f64,
+            ])
+        };
+        (1.0 - x[1]) * ((1.0 - x[0]) * at(0, 0) + x[0] * at(1, 0))
+            + x[1] * ((1.0 - x[0]) * at(0, 1) + x[0] * at(1, 1))
+    };
+    println!("## Linear vs. cubic density maps in 2-D (the thesis' experiment)\n");
+    println!(
+        "Solid disc of radius 1, support radius r = 0.1, ρ0 = 1000, 2-D cubic spline kernel, grid over \
+[−1.3, 1.3]². Cubic: 12-node serendipity quadrilaterals (2-D form of Eq. 7.7–7.8) on n² cells; linear: \
+bilinear cells on m² cells with the same number of nodes ((m + 1)² ≈ (n + 1)² + 4n(n + 1)). Both \
+interpolate *exact* node values (a radial table of Eq. 7.5 by nested Gauss–Legendre, {} entries, \
+{table_secs:.1} s), so the errors are the interpolants' own. 20 000 uniform points of the band \
+−r < Φ < 2r; error |e| / ρ0. The thesis reports 1.06e-2 (linear, 101² cells) and 3.04e-3 \
+(cubic, 45² cells).\n",
+        samples + 1
+    );
+    println!(
+        "| cubic cells | cubic h / r | nodes | cubic mean error | cubic max | linear cells | linear nodes | linear mean error | linear max | linear / cubic |"
+    );
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    let mut series = (Vec::new(), Vec::new());
+    for n in [15usize, 23, 30, 45, 60, 90] {
+        let nodes = (n + 1) * (n + 1) + 4 * n * (n + 1);
+        let m = ((nodes as f64).sqrt().round() as usize)
+            .saturating_sub(1)
+            .max(1);
+        let (mut ec, mut el, mut mc, mut ml) = (0.0, 0.0, 0.0f64, 0.0f64);
+        for &p in &points {
+            let exact = reference(p);
+            let a = (cubic(n, p) - exact).abs() / RHO0;
+            let b = (bilinear(m, p) - exact).abs() / RHO0;
+            ec += a;
+            el += b;
+            mc = mc.max(a);
+            ml = ml.max(b);
+        }
+        let k = points.len() as f64;
+        let h = side / n as f64;
+        println!(
+            "| {n}² | {:.2} | {nodes} | {:.3e} | {mc:.2e} | {m}² | {} | {:.3e} | {ml:.2e} | {:.1} |",
+            h / r,
+            ec / k,
+            (m + 1) * (m + 1),
+            el / k,
+            el / ec
+        );
+        series.0.push((h, ec / k));
+        series.1.push((h, el / k));
+    }
+    plot_curves(
+        &series,
+        "docs/results/density-linear-vs-cubic-2d.png",
+        "Disc R = 1, r = 0.1 (2-D): mean |ρB error| / ρ0",
+        "cubic cell size h (linear cells: equal node count)",
+        ("cubic serendipity (12 nodes)", "bilinear"),
+        (0.02, 0.2),
+    )?;
+    println!("\n![linear vs cubic, 2-D](density-linear-vs-cubic-2d.png)\n");
+    Ok(())
+}
+
 /// (cell size, mean error) points: cubic, then linear.
 type Curves = (Vec<(f64, f64)>, Vec<(f64, f64)>);
 
 fn plot(series: &Curves) -> Res {
-    let path = "docs/results/density-linear-vs-cubic.png";
+    plot_curves(
+        series,
+        "docs/results/density-linear-vs-cubic.png",
+        "Sphere R = 1, r = 0.1: mean |ρB error| / ρ0",
+        "cubic cell size h (linear spacing h / 7^(1/3), equal nodes)",
+        ("cubic serendipity", "trilinear, exact nodes"),
+        (0.04, 0.25),
+    )
+}
+
+/// A log–log plot of the two curves of `series` to `path`.
+fn plot_curves(
+    series: &Curves,
+    path: &str,
+    caption: &str,
+    x_desc: &str,
+    names: (&str, &str),
+    x_range: (f64, f64),
+) -> Res {
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let all: Vec<f64> = series.0.iter().chain(&series.1).map(|p| p.1).collect();
@@ -205,27 +367,21 @@ fn plot(series: &Curves) -> Res {
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
     let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Sphere R = 1, r = 0.1: mean |ρB error| / ρ0",
-            ("sans-serif", 22),
-        )
+        .caption(caption, ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(70)
         .build_cartesian_2d(
-            (0.04f64..0.25f64).log_scale(),
+            (x_range.0..x_range.1).log_scale(),
             (lo * 0.5..hi * 2.0).log_scale(),
         )?;
     chart
         .configure_mesh()
-        .x_desc("cubic cell size h (linear spacing h / 7^(1/3), equal nodes)")
+        .x_desc(x_desc)
         .y_desc("mean relative error")
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()?;
-    for (data, name, color) in [
-        (&series.0, "cubic serendipity", BLUE),
-        (&series.1, "trilinear, exact nodes", RED),
-    ] {
+    for (data, name, color) in [(&series.0, names.0, BLUE), (&series.1, names.1, RED)] {
         chart
             .draw_series(LineSeries::new(data.iter().copied(), color.stroke_width(2)))?
             .label(name)
