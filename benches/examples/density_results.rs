@@ -244,17 +244,22 @@ fn linear_cubic_2d() -> Res {
         }
         pts
     };
-    // Cubic: cell of p, local coordinates, the 12 nodes' exact values.
-    let cubic = |n: usize, p: [f64; 2]| {
-        let h = side / n as f64;
+    // The cell of p on a grid of `cells`² cells, p's coordinates in it on [0, 1)², the size.
+    let locate = |cells: usize, p: [f64; 2]| {
+        let h = side / cells as f64;
         let mut cell = [0usize; 2];
         let mut x = [0.0; 2];
         for a in 0..2 {
-            let u = ((p[a] - min) / h).clamp(0.0, n as f64 - 1e-9);
+            let u = ((p[a] - min) / h).clamp(0.0, cells as f64 - 1e-9);
             cell[a] = u as usize;
-            x[a] = 2.0 * (u - cell[a] as f64) - 1.0;
+            x[a] = u - cell[a] as f64;
         }
-        let shape = serendipity_12(x[0], x[1]);
+        (cell, x, h)
+    };
+    // Cubic: the 12 nodes' exact values.
+    let cubic = |n: usize, p: [f64; 2]| {
+        let (cell, x, h) = locate(n, p);
+        let shape = serendipity_12(2.0 * x[0] - 1.0, 2.0 * x[1] - 1.0);
         (0..12)
             .map(|i| {
                 let q = serendipity_12_node(i);
@@ -264,14 +269,7 @@ fn linear_cubic_2d() -> Res {
             .sum::<f64>()
     };
     let bilinear = |m: usize, p: [f64; 2]| {
-        let h = side / m as f64;
-        let mut cell = [0usize; 2];
-        let mut x = [0.0; 2];
-        for a in 0..2 {
-            let u = ((p[a] - min) / h).clamp(0.0, m as f64 - 1e-9);
-            cell[a] = u as usize;
-            x[a] = u - cell[a] as f64;
-        }
+        let (cell, x, h) = locate(m, p);
         let at = |i: usize, j: usize| {
             reference([
                 min + h * (cell[0] + i) as f64,

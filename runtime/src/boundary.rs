@@ -147,9 +147,7 @@ impl<'a> DensityMapRef<'a> {
     /// Owner `d` lies in the cell's brick or, along each axis where the cell sits on the
     /// brick's last layer and `d` steps forward, in the next brick: the brick index and the
     /// owner's place in its brick follow from the cell's with a carry per axis, and only
-    /// the slot is read from the `bricks` table. A brick that is not stored has slot
-    /// `NO_SLOT`, whose block lies far beyond the node section, so the range check that
-    /// every block passes also refuses it.
+    /// the slot is read from the `bricks` table.
     #[inline(always)]
     fn owners<'v, T, const NF: usize>(
         &self,
@@ -194,6 +192,9 @@ impl<'a> DensityMapRef<'a> {
         } else {
             *self.view.bricks().get(index)?
         };
+        if s == NO_SLOT {
+            return None;
+        }
         let base = (s as usize * BRICK_OWNERS + place) * OWNED;
         nodes.get(base..)?.first_chunk::<OWNED>()
     }
