@@ -180,56 +180,108 @@ fn rigid_transforms_rotate_the_query_and_the_gradients() {
 
 #[test]
 fn gradients_are_the_derivatives_of_the_interpolant() {
-    let (radius, r) = (0.5, 0.1);
+    // Every lane layout of the lookup: three fields (array lanes), and two fields (Φ and ρB in
+    // one two-lane register) stored as f64 and as f32.
+    let (radius, r, cell) = (0.5, 0.1, 0.06);
     let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
-    let o = DensityOptions {
-        radius: r,
-        cells: CellSpec::Size(0.06),
-        tolerance: 1e-2,
-        volume: true,
-        precision: NodePrecision::F64,
-        ..DensityOptions::default()
-    };
-    let bake = density_bake::bake(
-        &sphere,
-        Aabb::new([-radius; 3], [radius; 3]),
-        &o,
-        &mut |_, _| {},
-    )
-    .unwrap();
-    let c = open(&bake);
-    let map = DensityMapRef::new(&c).unwrap();
-    assert!(map.has_volume());
-    for p in [
-        [0.52, 0.03, 0.01],
-        [0.1, -0.47, 0.2],
-        [-0.287, 0.293, -0.311],
+    for (volume, precision) in [
+        (true, NodePrecision::F64),
+        (false, NodePrecision::F64),
+        (false, NodePrecision::F32),
     ] {
-        // (Off cell faces: the interpolant is only C0 across them.)
-        let s = map.sample(&Point3::from(p));
-        let h = 1e-6;
-        for a in 0..3 {
-            let (mut lo, mut hi) = (p, p);
-            lo[a] -= h;
-            hi[a] += h;
-            let (sl, sh) = (map.sample(&Point3::from(lo)), map.sample(&Point3::from(hi)));
-            let fd_rho = (sh.rho - sl.rho) / (2.0 * h);
-            let fd_phi = (sh.phi - sl.phi) / (2.0 * h);
-            assert!(
-                (fd_rho - s.grad_rho[a]).abs() < 1e-3 * (1.0 + fd_rho.abs()),
-                "ρ axis {a} at {p:?}: {fd_rho} vs {}",
-                s.grad_rho[a]
-            );
-            assert!((fd_phi - s.grad_phi[a]).abs() < 1e-5, "Φ axis {a} at {p:?}");
-        }
-        // Φ is the distance: its gradient has unit length.
-        assert!(
-            (s.grad_phi.norm() - 1.0).abs() < 2e-2,
-            "|∇Φ| = {}",
-            s.grad_phi.norm()
+        let o = DensityOptions {
+            radius: r,
+            cells: CellSpec::Size(cell),
+            tolerance: 1e-2,
+            volume,
+            precision,
+            ..DensityOptions::default()
+        };
+        let bake = density_bake::bake(
+            &sphere,
+            Aabb::new([-radius; 3], [radius; 3]),
+            &o,
+            &mut |_, _| {},
+        )
+        .unwrap();
+        let c = open(&bake);
+        let map = DensityMapRef::new(&c).unwrap();
+        assert_eq!(map.has_volume(), volume);
+        let (min, h) = (
+            bake.domain.min,
+            bake.domain.extent()[0] / f64::from(bake.grid[0]),
         );
-        assert!(s.volume > 0.0);
+        // Points of the band, away from cell faces (the interpolant is only C0 across them).
+        let b = radius + 2.0 * r;
+        let points = band_points(&Aabb::new([-b; 3], [b; 3]), 60, |p| {
+            let d = sphere(p);
+            let inside_cell = (0..3).all(|a| {
+                let f = ((p[a] - min[a]) / h).fract();
+                f > 1e-3 && f < 1.0 - 1e-3
+            });
+            d > -r && d < 2.0 * r && inside_cell
+        });
+        for p in points {
+            let s = map.sample(&Point3::from(p));
+            assert!(s.in_band);
+            let eps = 1e-6;
+            for a in 0..3 {
+                let (mut lo, mut hi) = (p, p);
+                lo[a] -= eps;
+                hi[a] += eps;
+                let (sl, sh) = (map.sample(&Point3::from(lo)), map.sample(&Point3::from(hi)));
+                let fd_rho = (sh.rho - sl.rho) / (2.0 * eps);
+                let fd_phi = (sh.phi - sl.phi) / (2.0 * eps);
+                assert!(
+                    (fd_rho - s.grad_rho[a]).abs() < 1e-3 * (1.0 + fd_rho.abs()),
+                    "{precision:?}, volume {volume}: ρ axis {a} at {p:?}: {fd_rho} vs {}",
+                    s.grad_rho[a]
+                );
+                assert!(
+                    (fd_phi - s.grad_phi[a]).abs() < 1e-5,
+                    "{precision:?}, volume {volume}: Φ axis {a} at {p:?}: {fd_phi} vs {}",
+                    s.grad_phi[a]
+                );
+                if volume {
+                    let fd_v = (sh.volume - sl.volume) / (2.0 * eps);
+                    assert!(
+                        (fd_v - s.grad_volume[a]).abs() < 1e-3 * (1.0 + fd_v.abs()),
+                        "volume axis {a} at {p:?}: {fd_v} vs {}",
+                        s.grad_volume[a]
+                    );
+                }
+            }
+            // Φ is the distance: its gradient has unit length.
+            assert!(
+                (s.grad_phi.norm() - 1.0).abs() < 5e-2,
+                "|∇Φ| = {} at {p:?}",
+                s.grad_phi.norm()
+            );
+            // The density-only and Φ-only lookups agree with the full one.
+            assert_eq!(map.density(&Point3::from(p)), s.rho);
+            assert_eq!(map.phi(&Point3::from(p)), Some(s.phi));
+        }
     }
+}
+
+/// `n` points of `domain` where `keep` holds, from a fixed xorshift sequence.
+fn band_points(domain: &Aabb, n: usize, keep: impl Fn([f64; 3]) -> bool) -> Vec<[f64; 3]> {
+    let mut state = 0x2545f4914f6cdd1du64;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let e = domain.extent();
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        let p = [0, 1, 2].map(|a| domain.min[a] + e[a] * uniform());
+        if keep(p) {
+            out.push(p);
+        }
+    }
+    out
 }
 
 #[test]

@@ -129,13 +129,24 @@ fn water_wheels_turn_on_their_hinges() {
     let cache = tempfile::tempdir().unwrap();
     let sim = run_scene("water_wheels.json", 1.2, cache.path(), true);
     let first = sim.solver.body_of(1).expect("the first wheel");
-    println!("first wheel: ω = {:?}", first.angular_velocity.as_slice());
-    // The flow from the left turns the first wheel clockwise about z, on its hinge.
-    assert!(
-        first.angular_velocity.z < -0.1,
-        "{:?}",
-        first.angular_velocity
+    // The angle turned about z (the hinge axis): q = (cos θ/2, 0, 0, sin θ/2).
+    let q = first.rotation.quaternion();
+    let angle = 2.0 * q.k.atan2(q.w);
+    println!(
+        "first wheel: turned {:.1}°, ω = {:?}",
+        angle.to_degrees(),
+        first.angular_velocity.as_slice()
     );
+    // The flow turns the wheel, on its hinge. Neither the sense nor the angular velocity at
+    // one instant is asserted: at this resolution (paddles 0.06 m, thinner than r = 0.08 m, and
+    // the test's coarse maps) both change with perturbations of a part in 10⁵ — viscosity 0.01
+    // vs 0.0100001 gave +22.4° (ω_z = +0.98 rad/s) and −43.0° (ω_z = −0.09 rad/s) at t = 1.2 s.
+    assert!(
+        angle.abs() > 5f64.to_radians(),
+        "turned {:.1}°",
+        angle.to_degrees()
+    );
+    assert!(q.i.abs() < 1e-9 && q.j.abs() < 1e-9, "{q:?}");
     assert!(first.angular_velocity.x.abs() < 1e-9 && first.angular_velocity.y.abs() < 1e-9);
     // Its centre of mass (on the axis up to the grid integration's error) stays there.
     assert!((first.position - nalgebra::Vector3::new(-0.2, 0.23, 0.0)).norm() < 2e-3);
@@ -192,9 +203,13 @@ fn hollow_spheres_roll_down_the_slope_with_their_fluid_inside() {
         "fluid angular momentum about each centre: µ = 0: {:.4}, 250: {:.4}, 500: {:.4}",
         l[0], l[1], l[2]
     );
+    // With friction the fluid follows the rolling more than without (its rotation is the
+    // sphere's sense, ω_z < 0). Between µ = 250 and 500 the order is not asserted: the two
+    // differ by less than the run-to-run spread of this short, coarse scene (the controlled
+    // friction experiment is `--test bodies friction`).
     assert!(
-        l[2] < l[1] && l[1] < l[0],
-        "more friction, more rotation with the sphere: {l:?}"
+        l[1] < l[0] && l[2] < l[0],
+        "with friction, more rotation with the sphere: {l:?}"
     );
     for x in &sim.solver.particles.x {
         let inside = (1..4).any(|b| {
