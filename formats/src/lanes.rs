@@ -21,7 +21,7 @@
 /// operation would.
 ///
 /// ```
-/// use seam_formats::cpu::F64x2;
+/// use seam_formats::lanes::F64x2;
 /// let a = F64x2::new(1.0, 2.0);
 /// let b = a.mul(F64x2::splat(3.0)).add(a).sub(F64x2::new(0.5, 0.5));
 /// assert_eq!(b.to_array(), [3.5, 7.5]);
