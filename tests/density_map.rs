@@ -16,6 +16,17 @@ fn open(bake: &DensityBake) -> Container {
     Container::from_bytes(&bytes).unwrap()
 }
 
+/// The signed distance of the solid ball of radius `radius` about the origin.
+fn ball(radius: f64) -> impl Fn([f64; 3]) -> f64 + Sync {
+    move |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius
+}
+
+/// The density map of that ball, baked with `o` over its bounding box.
+fn bake_ball(radius: f64, o: &DensityOptions) -> DensityBake {
+    let bounds = Aabb::new([-radius; 3], [radius; 3]);
+    density_bake::bake(&ball(radius), bounds, o, &mut |_, _| {}).unwrap()
+}
+
 #[test]
 fn the_reference_integrals_agree_with_each_other() {
     // Far from a large sphere's surface curvature vanishes: the sphere tends to the half-space.
@@ -70,8 +81,6 @@ fn half_space_density_matches_the_1d_integral() {
 #[test]
 fn sphere_density_matches_the_axisymmetric_reference() {
     let (radius, r, rho0) = (0.3, 0.1, 1000.0);
-    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
-    let b = Aabb::new([-radius; 3], [radius; 3]);
     let o = DensityOptions {
         radius: r,
         rest_density: rho0,
@@ -79,7 +88,7 @@ fn sphere_density_matches_the_axisymmetric_reference() {
         tolerance: 1e-2,
         ..DensityOptions::default()
     };
-    let bake = density_bake::bake(&sphere, b, &o, &mut |_, _| {}).unwrap();
+    let bake = bake_ball(radius, &o);
     // The kept shell −r − ρ < Φ < 2r + ρ (ρ the half diagonal) is a fraction of the grid.
     let rho = 0.5 * 0.05 * 3f64.sqrt();
     let shell = 4.0 / 3.0
@@ -117,20 +126,14 @@ fn sphere_density_matches_the_axisymmetric_reference() {
 #[test]
 fn culling_keeps_every_cell_a_particle_can_reach() {
     let (radius, r) = (0.5, 0.1);
-    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
+    let sphere = ball(radius);
     let o = DensityOptions {
         radius: r,
         cells: CellSpec::Size(0.06),
         tolerance: 1e-2,
         ..DensityOptions::default()
     };
-    let bake = density_bake::bake(
-        &sphere,
-        Aabb::new([-radius; 3], [radius; 3]),
-        &o,
-        &mut |_, _| {},
-    )
-    .unwrap();
+    let bake = bake_ball(radius, &o);
     let c = open(&bake);
     let map = DensityMapRef::new(&c).unwrap();
     for p in uniform_points(&Aabb::new([-0.9; 3], [0.9; 3]), 50_000, 2) {
@@ -183,7 +186,7 @@ fn gradients_are_the_derivatives_of_the_interpolant() {
     // Every lane layout of the lookup: three fields (array lanes), and two fields (Φ and ρB in
     // one two-lane register) stored as f64 and as f32.
     let (radius, r, cell) = (0.5, 0.1, 0.06);
-    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - radius;
+    let sphere = ball(radius);
     for (volume, precision) in [
         (true, NodePrecision::F64),
         (false, NodePrecision::F64),
@@ -197,13 +200,7 @@ fn gradients_are_the_derivatives_of_the_interpolant() {
             precision,
             ..DensityOptions::default()
         };
-        let bake = density_bake::bake(
-            &sphere,
-            Aabb::new([-radius; 3], [radius; 3]),
-            &o,
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let bake = bake_ball(radius, &o);
         let c = open(&bake);
         let map = DensityMapRef::new(&c).unwrap();
         assert_eq!(map.has_volume(), volume);
@@ -213,14 +210,18 @@ fn gradients_are_the_derivatives_of_the_interpolant() {
         );
         // Points of the band, away from cell faces (the interpolant is only C0 across them).
         let b = radius + 2.0 * r;
-        let points = band_points(&Aabb::new([-b; 3], [b; 3]), 60, |p| {
-            let d = sphere(p);
-            let inside_cell = (0..3).all(|a| {
+        let inside_cell = |p: [f64; 3]| {
+            (0..3).all(|a| {
                 let f = ((p[a] - min[a]) / h).fract();
                 f > 1e-3 && f < 1.0 - 1e-3
-            });
-            d > -r && d < 2.0 * r && inside_cell
-        });
+            })
+        };
+        let points: Vec<[f64; 3]> = uniform_points(&Aabb::new([-b; 3], [b; 3]), 4_000, 11)
+            .into_iter()
+            .filter(|&p| sphere(p) > -r && sphere(p) < 2.0 * r && inside_cell(p))
+            .take(60)
+            .collect();
+        assert_eq!(points.len(), 60);
         for p in points {
             let s = map.sample(&Point3::from(p));
             assert!(s.in_band);
@@ -264,29 +265,8 @@ fn gradients_are_the_derivatives_of_the_interpolant() {
     }
 }
 
-/// `n` points of `domain` where `keep` holds, from a fixed xorshift sequence.
-fn band_points(domain: &Aabb, n: usize, keep: impl Fn([f64; 3]) -> bool) -> Vec<[f64; 3]> {
-    let mut state = 0x2545f4914f6cdd1du64;
-    let mut uniform = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let e = domain.extent();
-    let mut out = Vec::with_capacity(n);
-    while out.len() < n {
-        let p = [0, 1, 2].map(|a| domain.min[a] + e[a] * uniform());
-        if keep(p) {
-            out.push(p);
-        }
-    }
-    out
-}
-
 #[test]
 fn bakes_are_deterministic_across_thread_counts() {
-    let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.5;
     let o = DensityOptions {
         radius: 0.1,
         cells: CellSpec::Size(0.1),
@@ -299,9 +279,7 @@ fn bakes_are_deterministic_across_thread_counts() {
             .build()
             .unwrap()
             .install(|| {
-                let b =
-                    density_bake::bake(&sphere, Aabb::new([-0.5; 3], [0.5; 3]), &o, &mut |_, _| {})
-                        .unwrap();
+                let b = bake_ball(0.5, &o);
                 b.with_writer(&Manifest::new("density-map"), |w| w.to_bytes())
                     .unwrap()
             })

@@ -226,24 +226,15 @@ fn linear_cubic_2d() -> Res {
         table[i] + (u - i as f64) * (table[i + 1] - table[i])
     };
     let (min, side) = (-1.3, 2.6);
-    let points = {
-        let mut state = 0x9e3779b97f4a7c15u64;
-        let mut uniform = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let mut pts = Vec::with_capacity(20_000);
-        while pts.len() < 20_000 {
-            let p = [min + side * uniform(), min + side * uniform()];
-            let phi = (p[0] * p[0] + p[1] * p[1]).sqrt() - radius;
-            if phi > -r && phi < 2.0 * r {
-                pts.push(p);
-            }
-        }
-        pts
-    };
+    // Uniform points of the band in the plane z = 0.
+    let plane = Aabb::new([min, min, 0.0], [min + side, min + side, 0.0]);
+    let points: Vec<[f64; 2]> = band_points(&plane, 20_000, 13, |p| {
+        let phi = (p[0] * p[0] + p[1] * p[1]).sqrt() - radius;
+        phi > -r && phi < 2.0 * r
+    })
+    .into_iter()
+    .map(|p| [p[0], p[1]])
+    .collect();
     // The cell of p on a grid of `cells`² cells, p's coordinates in it on [0, 1)², the size.
     let locate = |cells: usize, p: [f64; 2]| {
         let h = side / cells as f64;

@@ -257,7 +257,7 @@ pub fn interpolate_fields<const F: usize, const GRAD: bool>(
     (value, grad)
 }
 
-/// The interpolant of node values `node_value(i)` (element node order, any [`Lanes`]) at
+/// The interpolant of node values `v(i)` (element node order, any [`Lanes`]) at
 /// `x`, and with `GRAD` its gradient (isoparametric) as `[∂/∂ξ, ∂/∂η, ∂/∂ζ]`.
 ///
 /// The shape functions factor per axis (Eq. 7.7–7.8), so the sum splits into a trilinear
@@ -265,7 +265,7 @@ pub fn interpolate_fields<const F: usize, const GRAD: bool>(
 /// that axis' edge values, each edge's pair first combined with `(1 ∓ 3x)`, times
 /// `9/64 (1 − x²)`. Both blends are tensor-product reductions, one axis at a time, and the
 /// gradient comes from the same partial sums: about a sixth of the flops of the
-/// shape-function form. The values are read through `node_value` so that a caller can read
+/// shape-function form. The values are read through `v` so that a caller can read
 /// them in place, wherever its storage keeps them; every call has a constant `i` once
 /// inlined.
 ///
@@ -283,9 +283,8 @@ pub fn interpolate_fields<const F: usize, const GRAD: bool>(
 #[inline(always)]
 pub fn interpolate_nodes<L: Lanes, const GRAD: bool>(
     x: [f64; 3],
-    node_value: impl Fn(usize) -> L,
+    v: impl Fn(usize) -> L,
 ) -> (L, [L; 3]) {
-    let v = |i: usize| node_value(i);
     let [tx, ty, tz] = x;
     // Corners: trilinear blend A, reduced along x, then y, then z.
     let corner = [v(0), v(1), v(2), v(3), v(4), v(5), v(6), v(7)];
