@@ -23,6 +23,7 @@ fn dam_break_29k() -> Simulation {
         min: [-1.95, 0.05, -0.7],
         max: [-0.05, 1.55, 0.7],
         velocity: [0.0; 3],
+        inside: Default::default(),
     }];
     let cache = root.join("target/sph-bench-cache");
     let mut sim = Simulation::new(&scene, &dir, &cache, &mut |_, _| {}).expect("scene");

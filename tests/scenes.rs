@@ -270,3 +270,88 @@ fn every_shipped_scene_parses() {
         }
     }
 }
+
+/// A tank with a ball fixed in it, and a fluid block that fills the ball's place.
+fn overlapping_scene(inside: &str) -> Scene {
+    Scene::from_json(&format!(
+        r#"{{
+        "solver": {{ "particle_radius": 0.025 }},
+        "fluid": [ {{ "min": [-0.35, -0.38, -0.35], "max": [0.35, 0.1, 0.35], "inside": "{inside}" }} ],
+        "boundaries": [
+            {{ "geometry": {{ "box": {{ "half": [0.4, 0.4, 0.4] }} }}, "invert": true, "cell_size": 0.1 }},
+            {{ "geometry": {{ "sphere": {{ "radius": 0.15 }} }}, "translation": [0.0, -0.1, 0.0], "cell_size": 0.1 }}
+        ]
+    }}"#
+    ))
+    .expect("scene")
+}
+
+#[test]
+fn particles_that_start_inside_a_solid_are_pushed_out_and_never_lost() {
+    let cache = tempfile::tempdir().unwrap();
+    let centre = nalgebra::Vector3::new(0.0, -0.1, 0.0);
+    let lattice =
+        seam_runtime::dfsph::Particles::lattice([-0.35, -0.38, -0.35], [0.35, 0.1, 0.35], 0.025);
+    // Independently: the lattice points inside the ball.
+    let inside = lattice
+        .x
+        .iter()
+        .filter(|x| (*x - centre).norm() < 0.15)
+        .count();
+    assert!(inside > 100, "{inside}");
+
+    let removed = Simulation::new(
+        &overlapping_scene("remove"),
+        &scenes_dir(),
+        cache.path(),
+        &mut |_, _| {},
+    )
+    .expect("prepare");
+    assert_eq!(removed.removed_particles, inside);
+    assert_eq!(removed.solver.particles.len(), lattice.len() - inside);
+
+    let mut sim = Simulation::new(
+        &overlapping_scene("push_out"),
+        &scenes_dir(),
+        cache.path(),
+        &mut |_, _| {},
+    )
+    .expect("prepare");
+    assert_eq!((sim.pushed_particles, sim.removed_particles), (inside, 0));
+    assert_eq!(sim.solver.particles.len(), lattice.len());
+    // Set-up pushed them out and relaxed the doubled layer: every particle is outside the
+    // ball by its exact distance, none coincide, and the density is near rest everywhere.
+    let p = &sim.solver.particles;
+    assert!(p.x.iter().all(|x| (x - centre).norm() > 0.15));
+    let rho0 = 1000.0;
+    let worst = p
+        .density
+        .iter()
+        .map(|r| (r - rho0) / rho0)
+        .fold(0.0, f64::max);
+    assert!(worst <= 0.01, "largest density error after set-up {worst}");
+    let closest = (0..p.len())
+        .flat_map(|i| (i + 1..p.len()).map(move |j| (i, j)))
+        .map(|(i, j)| (p.x[i] - p.x[j]).norm())
+        .fold(f64::INFINITY, f64::min);
+    assert!(closest > 0.2 * 0.025, "two particles start {closest} apart");
+    // Without the relaxation the first steps blow the layer apart (measured: 4e12 m/s).
+    let mut peak = 0.0f64;
+    while sim.solver.time() < 0.3 {
+        let s = sim.step();
+        assert!(s.min_boundary_distance > 0.0, "entered a boundary: {s:?}");
+        let vmax = sim
+            .solver
+            .particles
+            .v
+            .iter()
+            .map(|v| v.norm())
+            .fold(0.0, f64::max);
+        assert!(vmax.is_finite());
+        peak = peak.max(vmax);
+    }
+    assert_eq!(sim.solver.particles.len(), lattice.len());
+    println!("{inside} particles pushed out; peak speed {peak:.2} m/s in 0.3 s");
+    // Free fall over the block's height would give about 2.2 m/s.
+    assert!(peak < 5.0, "peak speed {peak} m/s");
+}

@@ -40,6 +40,7 @@
 pub mod continuity;
 pub mod density_bake;
 pub mod distance;
+pub mod fluid_placement;
 pub mod frames;
 pub mod grid;
 pub mod hp_fit;

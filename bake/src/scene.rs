@@ -182,6 +182,22 @@ pub struct FluidBlock {
     /// Initial velocity (m/s).
     #[serde(default)]
     pub velocity: [f64; 3],
+    /// What happens to the block's particles that start inside a boundary's solid.
+    #[serde(default)]
+    pub inside: StartInside,
+}
+
+/// What happens to fluid particles that start inside a boundary's solid (`"inside"` of a
+/// fluid block); see [`crate::fluid_placement`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StartInside {
+    /// Pushed out to the fluid side, mirrored across the surface (the fluid's volume is kept).
+    #[default]
+    PushOut,
+    /// Removed (the solid takes the place of the fluid it overlaps: a body placed into a
+    /// pool without raising its level).
+    Remove,
 }
 
 /// The geometry of a boundary object.
@@ -829,6 +845,26 @@ mod tests {
         assert_eq!(p.dt_range, [1e-5, 5e-3]);
         assert_eq!(s.output.fps, 25.0);
         assert_eq!(s.particles().len(), 9 * 9 * 9);
+        assert_eq!(s.fluid[0].inside, StartInside::PushOut);
+    }
+
+    #[test]
+    fn a_block_says_what_happens_to_particles_inside_a_solid() {
+        let with = |v: &str| {
+            MINIMAL.replace(
+                "[0.5, 0.5, 0.5] }",
+                &format!("[0.5, 0.5, 0.5], \"inside\": {v} }}"),
+            )
+        };
+        let s = Scene::from_json(&with("\"remove\"")).unwrap();
+        assert_eq!(s.fluid[0].inside, StartInside::Remove);
+        let s = Scene::from_json(&with("\"push_out\"")).unwrap();
+        assert_eq!(s.fluid[0].inside, StartInside::PushOut);
+        let e = Scene::from_json(&with("\"keep\"")).unwrap_err().to_string();
+        assert!(
+            e.contains("unknown variant `keep`") && e.contains("push_out"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! From a [`Scene`] to a running [`Dfsph`] simulation: every boundary gets its density map
 //! (baked on demand and cached by a hash of its geometry and parameters, or read from a baked
 //! asset), fluid blocks are checked against the boundaries, and particles that start inside a
-//! boundary are removed.
+//! boundary are pushed out ([`crate::fluid_placement`]) or removed, as the block asks.
 //!
 //! ```no_run
 //! use seam_bake::scene::Scene;
@@ -20,9 +20,10 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
 use seam_formats::{AssetKind, Container, Manifest, Source};
 use seam_runtime::boundary::DensityMap;
-use seam_runtime::dfsph::{Boundary, Dfsph, StepStats};
+use seam_runtime::dfsph::{Boundary, Dfsph, Particles, StepStats};
 use seam_runtime::particle_boundary::ParticleBoundary;
 use seam_runtime::rigid_body::{BodyId, Joint, MassProperties, RigidBody};
 use seam_runtime::sdf::HpSdf;
@@ -30,10 +31,11 @@ use serde_json::json;
 
 use crate::density_bake::{self, CellSpec, CubatureRule, DensityOptions, fluid_side};
 use crate::distance::{MeshDistance, SignMode};
+use crate::fluid_placement::{self, BoxedPhi, Phi, SolidInterval};
 use crate::hp_fit::SignedDistance;
 use crate::mesh::TriangleMesh;
 use crate::mesh_check;
-use crate::scene::{BoundaryModel, BoundarySpec, Geometry, JointSpec, Motion, Scene};
+use crate::scene::{BoundaryModel, BoundarySpec, Geometry, JointSpec, Motion, Scene, StartInside};
 use crate::shapes::Shape;
 use crate::surface_sampling::poisson_disk;
 
@@ -68,6 +70,11 @@ pub enum SimulationError {
     NoFluid,
 }
 
+/// Pseudo-steps at most of [`Dfsph::relax`] after particles were pushed out of a solid.
+const RELAX_STEPS: usize = 400;
+/// The largest density error (relative to ρ0) that [`Dfsph::relax`] leaves.
+const RELAX_TOLERANCE: f64 = 0.01;
+
 /// What happened to one boundary while preparing the scene.
 #[derive(Debug, Clone)]
 pub struct PreparedBoundary {
@@ -87,8 +94,14 @@ pub struct Simulation {
     pub solver: Dfsph,
     /// One entry per scene boundary.
     pub boundaries: Vec<PreparedBoundary>,
-    /// Particles of the fluid blocks that started inside a boundary and were removed.
+    /// Particles of the fluid blocks that started inside a boundary and were removed: those of
+    /// blocks with `"inside": "remove"`, and those that could not be pushed out.
     pub removed_particles: usize,
+    /// Particles that started inside a boundary and were pushed out to the fluid side.
+    pub pushed_particles: usize,
+    /// Pseudo-steps of [`Dfsph::relax`] spent spreading the pushed-out fluid before the
+    /// start, and the largest density error left (relative to ρ0); zeros when none was pushed.
+    pub relaxation: (usize, f64),
     /// Boundary particles per boundary (0 for the density-map model).
     pub boundary_particles: Vec<usize>,
     schedules: Vec<Schedule>,
@@ -312,41 +325,91 @@ impl Simulation {
                 });
             }
         }
-        let mut particles = scene.particles();
-        let before = particles.len();
-        // A body placed into fluid would start with the compressed layer at its surface and be
-        // flung out by the first pressure solve: around bodies, particles closer than the
-        // rest distance r/2 go too.
-        // A hollow body's solid is only its wall: beyond it (Φ < −wall) lies the outside.
-        let dynamic: Vec<Option<f64>> = scene
+        // Particles that start inside a solid are pushed out to the fluid side (or removed,
+        // as the block asks). Around dynamic bodies the solid reaches the rest distance r/2
+        // beyond the surface: a body placed into fluid would otherwise start with a
+        // compressed layer at its surface and be flung out by the first pressure solve. A
+        // hollow body's solid is only its wall: beyond it (Φ < −wall) lies the outside.
+        let clearance = 0.5 * scene.support_radius();
+        let solids: Vec<SolidInterval> = scene
             .boundaries
             .iter()
             .map(|b| match b.motion {
-                Motion::Dynamic { .. } if b.invert => b.motion.dynamic_wall(rp),
-                Motion::Dynamic { .. } => Some(f64::INFINITY),
-                _ => None,
+                Motion::Dynamic { .. } if b.invert => SolidInterval {
+                    lo: -b.motion.dynamic_wall(rp).unwrap_or(0.0) - clearance,
+                    hi: clearance,
+                },
+                Motion::Dynamic { .. } => SolidInterval {
+                    lo: f64::NEG_INFINITY,
+                    hi: clearance,
+                },
+                _ => SolidInterval::SOLID,
             })
             .collect();
-        let clearance = 0.5 * scene.support_radius();
-        particles.retain(|x| {
-            boundaries
+        let (particles, removed, pushed) = {
+            // Φ in world coordinates: the exact distance where the scene has the geometry, else
+            // the map's Φ (known only in its band: a particle deeper inside a prebaked map's solid
+            // cannot be seen and stays there).
+            let phis: Vec<BoxedPhi<'_>> = boundaries
                 .iter()
                 .zip(&exacts)
-                .zip(&dynamic)
-                .all(|((b, e), dynamic)| match e {
-                    Some((d, thickness, invert)) => {
-                        let raw = d.distance(local(b, x).coords.into());
-                        let phi = fluid_side(raw, *invert, *thickness);
-                        match dynamic {
-                            Some(wall) => phi >= clearance || phi <= -wall - clearance,
-                            None => phi >= 0.0,
-                        }
+                .map(|(b, e)| -> BoxedPhi<'_> {
+                    match e {
+                        Some((d, thickness, invert)) => Box::new(move |x: &Vector3<f64>| {
+                            let raw = d.distance(local(b, x).coords.into());
+                            Some(fluid_side(raw, *invert, *thickness))
+                        }),
+                        None => Box::new(move |x: &Vector3<f64>| b.map.get().phi(&local(b, x))),
                     }
-                    // A prebaked map: the solver projects particles inside its band.
-                    None => true,
                 })
-        });
-        let removed = before - particles.len();
+                .collect();
+            let placement: Vec<(Phi<'_>, SolidInterval)> = phis
+                .iter()
+                .zip(&solids)
+                .map(|(f, s)| (f.as_ref() as Phi<'_>, *s))
+                .collect();
+            let mut particles = Particles::default();
+            let (mut removed, mut pushed) = (0, 0);
+            for block in &scene.fluid {
+                let mut p = Particles::lattice(block.min, block.max, rp);
+                p.v.fill(Vector3::from(block.velocity));
+                let inside = |x: &Vector3<f64>| {
+                    placement
+                        .iter()
+                        .any(|(phi, solid)| phi(x).is_some_and(|v| solid.contains(v)))
+                };
+                let before = p.len();
+                match block.inside {
+                    StartInside::Remove => p.retain(|x| !inside(x)),
+                    StartInside::PushOut => {
+                        let placed: Vec<Option<Vector3<f64>>> =
+                            p.x.par_iter()
+                                .map(|x| {
+                                    if inside(x) {
+                                        fluid_placement::place(*x, &placement, 0.5 * rp, 0.25 * rp)
+                                    } else {
+                                        Some(*x)
+                                    }
+                                })
+                                .collect();
+                        pushed +=
+                            p.x.iter()
+                                .zip(&placed)
+                                .filter(|(x, q)| Some(**x) != **q)
+                                .count();
+                        let mut it = placed.iter();
+                        p.retain(|_| it.next().is_some_and(Option::is_some));
+                        for (x, q) in p.x.iter_mut().zip(placed.iter().flatten()) {
+                            *x = *q;
+                        }
+                        pushed -= before - p.len();
+                    }
+                }
+                removed += before - p.len();
+                particles.append(p);
+            }
+            (particles, removed, pushed)
+        };
         if particles.is_empty() {
             return Err(SimulationError::NoFluid);
         }
@@ -355,6 +418,13 @@ impl Simulation {
         for (b, body) in bodies {
             ids.extend(solver.attach_body(b, body));
         }
+        // Fluid pushed out of a solid starts compressed (the overlap's volume in a layer as
+        // thick as the overlap): spread it before time starts.
+        let relaxation = if pushed > 0 {
+            solver.relax(RELAX_STEPS, RELAX_TOLERANCE)
+        } else {
+            (0, 0.0)
+        };
         // Schedules were numbered in body order; map them to the attached ids.
         for s in &mut schedules {
             if let Some(id) = ids.get(s.body.0 as usize) {
@@ -365,6 +435,8 @@ impl Simulation {
             solver,
             boundaries: prepared,
             removed_particles: removed,
+            pushed_particles: pushed,
+            relaxation,
             boundary_particles: sampled_counts,
             schedules,
             exacts,

@@ -43,8 +43,10 @@
 //! velocity component into the boundary. The CFL step bounds a step's displacement by
 //! `0.8 λ r_p`, less than the band's depth `r = 4 r_p` for `λ ≤ 1`, so a moving particle cannot
 //! jump over the band. A particle *placed* deeper than `r` inside a boundary lies in a culled
-//! cell, where the map reports nothing; scene loading removes such particles and says how many.
-//! Particles are never NaN: positions stay finite because every division is guarded.
+//! cell, where the map reports nothing: scene loading (`seam_bake::fluid_placement`) pushes
+//! particles that start inside a solid out by the exact distance, and [`Dfsph::relax`] spreads
+//! the compressed fluid before time starts. Particles are never NaN: positions stay finite
+//! because every division is guarded.
 //!
 //! # Determinism
 //!
@@ -1301,6 +1303,90 @@ impl Dfsph {
         }
         self.particles.kappa_v = self.end_solve(w, warm);
         (iter - 1, avg)
+    }
+
+    /// Spreads fluid that starts compressed (particles pushed out of a solid at set-up sit at
+    /// up to twice the rest density) before time starts: pseudo-steps of the constant-density
+    /// solver alone (Algorithm 6.3 with Δt = Δt_max, no gravity, viscosity, divergence solve
+    /// or warm start), each particle moving at most 0.4 r_p per pseudo-step (the CFL distance),
+    /// until the largest density error is at most `tolerance` (relative to ρ0) or after
+    /// `max_iterations`. Boundaries and bodies do not move and receive no impulse; time does not
+    /// advance; velocities are restored afterwards. Returns the pseudo-steps taken and the
+    /// largest density error left.
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use seam_runtime::dfsph::{Dfsph, DfsphParams, Particles};
+    /// // Two layers of particles at half the spacing: twice the rest density, no boundary.
+    /// let mut p = Particles::block([0.0; 3], [0.5, 0.5, 0.5], 0.025);
+    /// p.append(Particles::block([0.025, 0.025, 0.025], [0.525, 0.525, 0.525], 0.025));
+    /// let mut sim = Dfsph::new(DfsphParams::default(), p, Vec::new());
+    /// let (_, before) = sim.relax(0, 0.0);
+    /// let (steps, after) = sim.relax(400, 0.05);
+    /// assert!(before > 0.5 && after <= 0.05 && steps > 0, "{before} -> {after} in {steps}");
+    /// assert_eq!(sim.time(), 0.0);
+    /// ```
+    pub fn relax(&mut self, max_iterations: usize, tolerance: f64) -> (usize, f64) {
+        let n = self.particles.len();
+        let rho0 = self.params.rest_density;
+        let max_error = |d: &[f64]| d.iter().map(|r| (r - rho0) / rho0).fold(0.0, f64::max);
+        if n == 0 {
+            return (0, 0.0);
+        }
+        let dt = self.params.dt_range[1];
+        let reach = 0.4 * self.params.particle_radius;
+        // Velocities by particle id (the arrays are re-sorted on the way).
+        let mut by_id = vec![Vector3::zeros(); n];
+        for (id, v) in self.particles.id.iter().zip(&self.particles.v) {
+            if let Some(slot) = by_id.get_mut(*id as usize) {
+                *slot = *v;
+            }
+        }
+        let bodies = std::mem::take(&mut self.bodies);
+        let motions: Vec<_> = self
+            .boundaries
+            .iter_mut()
+            .map(|b| {
+                (
+                    std::mem::take(&mut b.linear_velocity),
+                    std::mem::take(&mut b.angular_velocity),
+                )
+            })
+            .collect();
+        let (warm_start, last_dt) = (self.params.warm_start, self.last_dt);
+        self.params.warm_start = false;
+        let mut timings = StepTimings::default();
+        let mut steps = 0;
+        let mut error = max_error(&self.particles.density);
+        while steps < max_iterations && error > tolerance {
+            self.last_dt = dt;
+            self.v.clear();
+            self.v.resize(n, Vector3::zeros());
+            self.solve_density(dt);
+            let v = std::mem::take(&mut self.v);
+            self.particles.x.par_iter_mut().zip(&v).for_each(|(x, vi)| {
+                let d = vi * dt;
+                let len = d.norm();
+                *x += if len > reach { d * (reach / len) } else { d };
+            });
+            self.v = v;
+            self.update_neighbors_and_factors(&mut timings);
+            error = max_error(&self.particles.density);
+            steps += 1;
+        }
+        self.bodies = bodies;
+        for (b, (lin, ang)) in self.boundaries.iter_mut().zip(motions) {
+            b.linear_velocity = lin;
+            b.angular_velocity = ang;
+        }
+        self.params.warm_start = warm_start;
+        self.last_dt = last_dt;
+        self.particles.kappa.iter_mut().for_each(|k| *k = 0.0);
+        self.particles.kappa_v.iter_mut().for_each(|k| *k = 0.0);
+        for (id, v) in self.particles.id.iter().zip(self.particles.v.iter_mut()) {
+            *v = by_id.get(*id as usize).copied().unwrap_or_default();
+        }
+        (steps, error)
     }
 
     /// One simulation step (Algorithm 6.1, lines 8–18).

@@ -212,13 +212,18 @@ pub(crate) fn run_scene(
     say(format!(
         "{n} fluid particles (r_p = {} m){}",
         scene.solver.particle_radius,
-        if sim.removed_particles > 0 {
-            format!(
-                "; {} removed because they start inside a boundary",
-                sim.removed_particles
-            )
-        } else {
-            String::new()
+        match (sim.pushed_particles, sim.removed_particles) {
+            (0, 0) => String::new(),
+            (p, 0) => format!(
+                "; {p} pushed out of a boundary they started in (relaxed to rest density in {} \
+                 pseudo-steps, largest density error {:.2} %)",
+                sim.relaxation.0,
+                100.0 * sim.relaxation.1
+            ),
+            (0, r) => format!("; {r} removed because they start inside a boundary"),
+            (p, r) => format!(
+                "; {p} pushed out of a boundary they started in, {r} removed (inside a boundary)"
+            ),
         }
     ));
     let out = &scene.output;
@@ -357,6 +362,8 @@ pub(crate) fn run_scene(
         "scene": scene.name,
         "particles": n,
         "removed_particles": sim.removed_particles,
+        "pushed_particles": sim.pushed_particles,
+        "relaxation_steps": sim.relaxation.0,
         "boundary_model": scene.solver.boundary_model,
         "boundary_particles": sim.boundary_particles,
         "simulated_seconds": sim.solver.time(),
