@@ -249,3 +249,45 @@ fn an_animated_tank_carries_its_fluid_and_keeps_it_inside() {
     );
     assert!((carried - 1.0).abs() < 0.05, "carried ratio {carried}");
 }
+
+#[test]
+fn the_kernel_lookup_tables_give_the_direct_kernels_flow() {
+    // Sect. 6.7: the tables (1000 samples of W and g) change a dam break's densities and
+    // paths by no more than their interpolation error, far below the solver tolerance.
+    let pr = 0.025;
+    let map = tank_map([0.4, 0.4, 0.3], 4.0 * pr);
+    let run = |kernel_tables: bool| {
+        let fluid = Particles::block([-0.35, -0.35, -0.25], [0.0, 0.1, 0.25], pr);
+        let params = DfsphParams {
+            particle_radius: pr,
+            kernel_tables,
+            ..DfsphParams::default()
+        };
+        let mut sim = Dfsph::new(params, fluid, vec![Boundary::fixed(map.clone())]);
+        let first = sim.particles.density.clone();
+        while sim.time() < 0.1 {
+            sim.step();
+        }
+        (first, sim)
+    };
+    let ((rho_direct, direct), (rho_table, table)) = (run(false), run(true));
+    let density_gap = rho_direct
+        .iter()
+        .zip(&rho_table)
+        .map(|(a, b)| (a - b).abs() / 1000.0)
+        .fold(0.0, f64::max);
+    assert!(density_gap < 1e-5, "densities differ by {density_gap} ρ0");
+    assert_eq!(direct.steps(), table.steps());
+    let path_gap = direct
+        .particles
+        .x
+        .iter()
+        .zip(&table.particles.x)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    println!(
+        "tables vs direct: densities {density_gap:.1e} ρ0, paths after 0.1 s {path_gap:.1e} m"
+    );
+    // The fluid fell about 5 cm; the tables move no particle by more than 1 % of a radius.
+    assert!(path_gap < 0.01 * pr, "paths differ by {path_gap} m");
+}

@@ -153,6 +153,10 @@ pub struct SolverSpec {
     /// Coulomb friction coefficient of contacts between rigid bodies and walls.
     #[serde(default = "default_contact_friction")]
     pub contact_friction: f64,
+    /// Evaluate the kernel through the lookup tables of thesis Sect. 6.7 instead of directly
+    /// (docs/results/sph.md measures both).
+    #[serde(default)]
+    pub kernel_tables: bool,
 }
 
 fn default_contact_friction() -> f64 {
@@ -807,6 +811,7 @@ impl Scene {
             resort_interval: s.resort_interval,
             surface_tension: s.surface_tension,
             contact_friction: s.contact_friction,
+            kernel_tables: s.kernel_tables,
         }
     }
 

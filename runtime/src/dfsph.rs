@@ -62,7 +62,7 @@ use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
 use crate::boundary::DensityMap;
-use crate::kernel::CubicSpline;
+use crate::kernel::{CubicSpline, Kernel, KernelTable};
 use crate::neighborhood::NeighborSearch;
 use crate::particle_boundary::ParticleBoundary;
 use crate::rigid_body::{BodyId, RigidBody};
@@ -310,6 +310,10 @@ pub struct DfsphParams {
     /// Coulomb friction coefficient of contacts between rigid bodies (and with static
     /// boundaries).
     pub contact_friction: f64,
+    /// Evaluate the kernel through the lookup tables of Sect. 6.7 (1000 samples each of W and
+    /// g) instead of directly. The solver evaluates the kernel once per pair and step and keeps
+    /// the values for every solver iteration, so the choice only changes that one pass.
+    pub kernel_tables: bool,
 }
 
 impl Default for DfsphParams {
@@ -329,6 +333,7 @@ impl Default for DfsphParams {
             resort_interval: 100,
             surface_tension: 0.0,
             contact_friction: 0.3,
+            kernel_tables: false,
         }
     }
 }
@@ -493,6 +498,8 @@ pub struct Dfsph {
     /// Rigid bodies driving boundaries ([`Dfsph::attach_body`]).
     pub bodies: Vec<RigidBody>,
     kernel: CubicSpline,
+    /// The kernel's lookup tables (used when `params.kernel_tables`).
+    table: KernelTable,
     mass: f64,
     search: NeighborSearch,
     at: Vec<BoundaryAt>,
@@ -528,6 +535,7 @@ impl Dfsph {
         let n = particles.len();
         let mut s = Dfsph {
             kernel: CubicSpline::new(4.0 * params.particle_radius),
+            table: KernelTable::new(CubicSpline::new(4.0 * params.particle_radius), 1000),
             mass: params.rest_density * 0.8 * d * d * d,
             search: NeighborSearch::default(),
             at: vec![BoundaryAt::NONE; n],
@@ -1019,55 +1027,22 @@ impl Dfsph {
         }
         t.neighborhood += start.elapsed().as_secs_f64();
         let start = Instant::now();
-        let (w, m, s) = (&self.kernel, self.mass, &self.search);
+        let (m, s) = (self.mass, &self.search);
         let (x, at) = (&self.particles.x, &self.at);
         let pairs = s.pair_count();
         self.grad_w.resize(pairs, [0.0; 3]);
         self.w_pair.resize(pairs, 0.0);
-        // One pass over the pairs, in parallel over chunks of particles: per-pair kernel values
-        // and gradients (kept for the solvers and XSPH), densities and factors.
-        let mut grads = &mut self.grad_w[..];
-        let mut values = &mut self.w_pair[..];
-        let mut dens = &mut self.particles.density[..];
-        let mut alphas = &mut self.particles.alpha[..];
-        let mut pieces = Vec::new();
-        const CHUNK: usize = 512;
-        for c in 0..x.len().div_ceil(CHUNK) {
-            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(x.len()));
-            let len = s.range(hi - 1).end - s.range(lo).start;
-            let (g, g_rest) = std::mem::take(&mut grads).split_at_mut(len);
-            let (v, v_rest) = std::mem::take(&mut values).split_at_mut(len);
-            let (d, d_rest) = std::mem::take(&mut dens).split_at_mut(hi - lo);
-            let (a, a_rest) = std::mem::take(&mut alphas).split_at_mut(hi - lo);
-            pieces.push((lo, g, v, d, a));
-            (grads, values, dens, alphas) = (g_rest, v_rest, d_rest, a_rest);
+        let out = PairOutput {
+            grads: &mut self.grad_w,
+            values: &mut self.w_pair,
+            density: &mut self.particles.density,
+            alpha: &mut self.particles.alpha,
+        };
+        if self.params.kernel_tables {
+            pair_pass(&self.table, m, s, x, at, out);
+        } else {
+            pair_pass(&self.kernel, m, s, x, at, out);
         }
-        pieces
-            .into_par_iter()
-            .for_each(|(lo, g_out, w_out, d_out, a_out)| {
-                let base = s.range(lo).start;
-                for (k, (rho_i, alpha_i)) in d_out.iter_mut().zip(a_out.iter_mut()).enumerate() {
-                    let i = lo + k;
-                    let r = s.range(i);
-                    let mut rho = m * w.value(0.0) + at[i].rho;
-                    let mut sum = at[i].grad;
-                    let mut sq = 0.0;
-                    for (q, &j) in s.neighbors(i).iter().enumerate() {
-                        let d = x[i] - x[j as usize];
-                        let dist = d.norm();
-                        let wij = w.value(dist);
-                        let g = d * (m * w.gradient_factor(dist));
-                        g_out[r.start - base + q] = [g.x as f32, g.y as f32, g.z as f32];
-                        w_out[r.start - base + q] = wij as f32;
-                        rho += m * wij;
-                        sum += g;
-                        sq += g.norm_squared();
-                    }
-                    let denom = sum.norm_squared() + sq;
-                    *rho_i = rho;
-                    *alpha_i = rho / denom.max(1e-6);
-                }
-            });
         t.factors += start.elapsed().as_secs_f64();
         projected
     }
@@ -1463,4 +1438,68 @@ impl Dfsph {
         stats.timings = t;
         stats
     }
+}
+
+/// Where [`pair_pass`] writes: per pair `m ∇W_ij` and `W_ij`, per particle ρ and α.
+struct PairOutput<'a> {
+    grads: &'a mut Vec<[f32; 3]>,
+    values: &'a mut Vec<f32>,
+    density: &'a mut Vec<f64>,
+    alpha: &'a mut Vec<f64>,
+}
+
+/// One pass over the neighbour pairs, in parallel over chunks of particles: per-pair kernel
+/// values and gradients (kept for the solvers and XSPH), densities and factors α (Eq. 6.11).
+fn pair_pass<K: Kernel>(
+    w: &K,
+    m: f64,
+    s: &NeighborSearch,
+    x: &[Vector3<f64>],
+    at: &[BoundaryAt],
+    out: PairOutput<'_>,
+) {
+    // One pass over the pairs, in parallel over chunks of particles: per-pair kernel values
+    // and gradients (kept for the solvers and XSPH), densities and factors.
+    let mut grads = &mut out.grads[..];
+    let mut values = &mut out.values[..];
+    let mut dens = &mut out.density[..];
+    let mut alphas = &mut out.alpha[..];
+    let mut pieces = Vec::new();
+    const CHUNK: usize = 512;
+    for c in 0..x.len().div_ceil(CHUNK) {
+        let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(x.len()));
+        let len = s.range(hi - 1).end - s.range(lo).start;
+        let (g, g_rest) = std::mem::take(&mut grads).split_at_mut(len);
+        let (v, v_rest) = std::mem::take(&mut values).split_at_mut(len);
+        let (d, d_rest) = std::mem::take(&mut dens).split_at_mut(hi - lo);
+        let (a, a_rest) = std::mem::take(&mut alphas).split_at_mut(hi - lo);
+        pieces.push((lo, g, v, d, a));
+        (grads, values, dens, alphas) = (g_rest, v_rest, d_rest, a_rest);
+    }
+    pieces
+        .into_par_iter()
+        .for_each(|(lo, g_out, w_out, d_out, a_out)| {
+            let base = s.range(lo).start;
+            for (k, (rho_i, alpha_i)) in d_out.iter_mut().zip(a_out.iter_mut()).enumerate() {
+                let i = lo + k;
+                let r = s.range(i);
+                let mut rho = m * w.value(0.0) + at[i].rho;
+                let mut sum = at[i].grad;
+                let mut sq = 0.0;
+                for (q, &j) in s.neighbors(i).iter().enumerate() {
+                    let d = x[i] - x[j as usize];
+                    let dist = d.norm();
+                    let wij = w.value(dist);
+                    let g = d * (m * w.gradient_factor(dist));
+                    g_out[r.start - base + q] = [g.x as f32, g.y as f32, g.z as f32];
+                    w_out[r.start - base + q] = wij as f32;
+                    rho += m * wij;
+                    sum += g;
+                    sq += g.norm_squared();
+                }
+                let denom = sum.norm_squared() + sq;
+                *rho_i = rho;
+                *alpha_i = rho / denom.max(1e-6);
+            }
+        });
 }

@@ -73,6 +73,38 @@ impl CubicSpline {
     }
 }
 
+/// A radial SPH kernel: `W(d)` and the scalar `g(d)` with `∇W(x) = x · g(‖x‖)` (Sect. 6.7),
+/// evaluated directly ([`CubicSpline`]) or through lookup tables ([`KernelTable`]); the solver
+/// is generic over it, so the choice costs no dispatch in its pair loop.
+pub trait Kernel: Sync {
+    /// `W(d)`.
+    fn value(&self, d: f64) -> f64;
+    /// `g(d)`, so that `∇W(x) = x · g(‖x‖)`.
+    fn gradient_factor(&self, d: f64) -> f64;
+}
+
+impl Kernel for CubicSpline {
+    #[inline(always)]
+    fn value(&self, d: f64) -> f64 {
+        CubicSpline::value(self, d)
+    }
+    #[inline(always)]
+    fn gradient_factor(&self, d: f64) -> f64 {
+        CubicSpline::gradient_factor(self, d)
+    }
+}
+
+impl Kernel for KernelTable {
+    #[inline(always)]
+    fn value(&self, d: f64) -> f64 {
+        KernelTable::value(self, d)
+    }
+    #[inline(always)]
+    fn gradient_factor(&self, d: f64) -> f64 {
+        KernelTable::gradient_factor(self, d)
+    }
+}
+
 /// The cubic spline through lookup tables (thesis Sect. 6.7): `W` and the scalar `g` of
 /// `∇W(x) = g(|x|) x`, sampled regularly in the distance and linearly interpolated, so a kernel
 /// gradient costs one table lookup and one multiplication with `x`.
