@@ -291,3 +291,31 @@ fn the_kernel_lookup_tables_give_the_direct_kernels_flow() {
     // The fluid fell about 5 cm; the tables move no particle by more than 1 % of a radius.
     assert!(path_gap < 0.01 * pr, "paths differ by {path_gap} m");
 }
+
+#[test]
+fn a_particle_far_faster_than_the_cfl_step_allows_stays_in_the_tank() {
+    // A particle thrown at 1e6 m/s at the wall: the CFL step falls to Δt_min = 1e-5 s, where it
+    // would still fly 10 m in one step, far over the map's band (r deep) and out of the
+    // projection's reach. Advection moves it at most r/2, so the projection catches it.
+    let pr = 0.025;
+    let half = [0.4, 0.4, 0.3];
+    let map = tank_map(half, 4.0 * pr);
+    let mut fluid = Particles::block([-0.3, -0.35, -0.2], [0.0, -0.1, 0.2], pr);
+    let fast = fluid.len() / 2;
+    fluid.v[fast] = Vector3::new(1e6, 0.0, 0.0);
+    let params = DfsphParams {
+        particle_radius: pr,
+        ..DfsphParams::default()
+    };
+    let mut sim = Dfsph::new(params, fluid, vec![Boundary::fixed(map)]);
+    for _ in 0..20 {
+        let s = sim.step();
+        assert!(s.min_boundary_distance > 0.0, "{s:?}");
+        for x in &sim.particles.x {
+            assert!(
+                (0..3).all(|a| x[a].is_finite() && x[a].abs() < half[a]),
+                "a particle left the tank: {x:?}"
+            );
+        }
+    }
+}

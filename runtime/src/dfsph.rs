@@ -42,7 +42,9 @@
 //! (inside a boundary, within the map's band) is moved along `∇Φ` to `Φ = r_p / 2` and loses the
 //! velocity component into the boundary. The CFL step bounds a step's displacement by
 //! `0.8 λ r_p`, less than the band's depth `r = 4 r_p` for `λ ≤ 1`, so a moving particle cannot
-//! jump over the band. A particle *placed* deeper than `r` inside a boundary lies in a culled
+//! jump over the band; should a pressure solve produce speeds far beyond the CFL estimate, the
+//! advection moves no particle farther than `r/2` in one step (which only acts when the CFL
+//! condition is violated 2.5-fold). A particle *placed* deeper than `r` inside a boundary lies in a culled
 //! cell, where the map reports nothing: scene loading (`seam_bake::fluid_placement`) pushes
 //! particles that start inside a solid out by the exact distance, and [`Dfsph::relax`] spreads
 //! the compressed fluid before time starts. Particles are never NaN: positions stay finite
@@ -1339,11 +1341,11 @@ impl Dfsph {
             self.v.resize(n, Vector3::zeros());
             self.solve_density(dt);
             let v = std::mem::take(&mut self.v);
-            self.particles.x.par_iter_mut().zip(&v).for_each(|(x, vi)| {
-                let d = vi * dt;
-                let len = d.norm();
-                *x += if len > reach { d * (reach / len) } else { d };
-            });
+            self.particles
+                .x
+                .par_iter_mut()
+                .zip(&v)
+                .for_each(|(x, vi)| *x += clamp_length(vi * dt, reach));
             self.v = v;
             self.update_neighbors_and_factors(&mut timings);
             error = max_error(&self.particles.density);
@@ -1399,12 +1401,18 @@ impl Dfsph {
         }
         self.advance_bodies(dt);
         t.bodies = start.elapsed().as_secs_f64();
+        // The CFL step comes from the last step's speeds; a pressure solve that produces far
+        // faster ones (a badly compressed start, an extreme body impact) could carry a
+        // particle over a boundary's band, beyond the projection's reach. A step therefore
+        // moves no particle farther than r/2: a bound that only acts when the CFL condition
+        // is violated 2.5-fold (λ ≤ 1), and then the next step shortens.
+        let reach = 0.5 * self.kernel.radius();
         let v = std::mem::take(&mut self.v);
         self.particles
             .x
             .par_iter_mut()
             .zip(&v)
-            .for_each(|(x, vi)| *x += vi * dt);
+            .for_each(|(x, vi)| *x += clamp_length(vi * dt, reach));
         self.v = v;
         self.steps += 1;
         stats.projected = self.update_neighbors_and_factors(&mut t);
@@ -1437,6 +1445,17 @@ impl Dfsph {
         stats.min_boundary_distance = self.at.iter().map(|a| a.phi).fold(f64::INFINITY, f64::min);
         stats.timings = t;
         stats
+    }
+}
+
+/// `d`, shortened to length `reach` if longer.
+#[inline]
+fn clamp_length(d: Vector3<f64>, reach: f64) -> Vector3<f64> {
+    let l2 = d.norm_squared();
+    if l2 > reach * reach {
+        d * (reach / l2.sqrt())
+    } else {
+        d
     }
 }
 
