@@ -1,8 +1,11 @@
 //! hp-SDF queries against the exact BVH distance and against a dense trilinear grid of the same
-//! memory, on the same points, in the same process.
+//! memory, on the same points, in the same process: a field baked as `seam bake sdf` does by
+//! default (RMS 5e-4, degree truncation 0.7; f32 coefficients here), and the thesis' Table 5.2
+//! settings (τ = 1e-6, polynomial nearness θ = 4; f64, degree truncation 0.7 as the command
+//! line does).
 //!
 //! `cargo bench -p seam-benches --bench hp_sdf`. Needs `../shared/assets/meshes/bunny.obj`
-//! (skipped with a notice otherwise). The bake of the field at the start takes about 10 s.
+//! (skipped with a notice otherwise). The two bakes at the start take about 25 s.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Point3;
@@ -41,7 +44,31 @@ fn queries(c: &mut Criterion) {
         tolerance: rms * rms * volume,
         nearness: Nearness::None,
         stop_on: StopMeasure::Unweighted,
+        truncation: 0.7,
         ..HpOptions::default()
+    };
+    let thesis_options = HpOptions {
+        truncation: 0.7,
+        ..HpOptions::default()
+    };
+    let Ok(thesis_field) = hp_fit::build(&exact, domain, &thesis_options, &mut |_| {}) else {
+        return;
+    };
+    let Ok(thesis_bytes) = sdf_bake::with_writer(
+        &thesis_field,
+        FrameMap::IDENTITY,
+        FrameMap::IDENTITY,
+        Precision::F64,
+        &Manifest::new("hp-sdf"),
+        |w| w.to_bytes(),
+    ) else {
+        return;
+    };
+    let Ok(thesis_container) = Container::from_bytes(&thesis_bytes) else {
+        return;
+    };
+    let Ok(thesis) = HpSdfRef::new(&thesis_container) else {
+        return;
     };
     let Ok(field) = hp_fit::build(&exact, domain, &options, &mut |_| {}) else {
         return;
@@ -105,6 +132,14 @@ fn queries(c: &mut Criterion) {
             .sqrt()
     };
     let hp_rms = err(&|p| sdf.distance(p));
+    println!(
+        "thesis settings with truncation: {} leaves, {} bytes (f64), RMS {:.3e}",
+        thesis_field.leaves.len(),
+        thesis_field.coeffs.len() * 8
+            + thesis_field.leaves.len() * 8
+            + thesis_field.nodes.len() * 4,
+        err(&|p| thesis.distance(p))
+    );
     let grid_rms = err(&|p| dense.value(p).unwrap_or(f64::NAN));
     println!(
         "hp-SDF: {} leaves, {hp_bytes} bytes (f32), RMS {hp_rms:.3e}; dense grid {:?} nodes, {} bytes, RMS {grid_rms:.3e}; RMS ratio grid/hp {:.1}",
@@ -131,6 +166,17 @@ fn queries(c: &mut Criterion) {
             points
                 .iter()
                 .map(|p| sdf.distance_and_gradient(p).1.x)
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("thesis_hp_value", |b| {
+        b.iter(|| points.iter().map(|p| thesis.distance(p)).sum::<f64>())
+    });
+    group.bench_function("thesis_hp_value_gradient", |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .map(|p| thesis.distance_and_gradient(p).1.x)
                 .sum::<f64>()
         })
     });

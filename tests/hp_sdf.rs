@@ -191,7 +191,12 @@ fn bakes_are_deterministic_across_thread_counts() {
             .num_threads(threads)
             .build()
             .unwrap();
-        pool.install(|| hp_bytes(&exact, domain, &rms_options(1e-3, &domain), Precision::F64).0)
+        // With the degree truncation of the command line's default.
+        let o = HpOptions {
+            truncation: 0.7,
+            ..rms_options(1e-3, &domain)
+        };
+        pool.install(|| hp_bytes(&exact, domain, &o, Precision::F64).0)
     };
     let one = bake(1);
     assert_eq!(one, bake(2));
@@ -332,4 +337,46 @@ fn winding_numbers_give_the_scan_with_holes_the_closed_bunnys_sign() {
         })
         .count();
     println!("pseudo-normal sign errors on the open scan: {pn_wrong} of {counted}");
+}
+
+#[test]
+fn degree_truncation_keeps_the_true_error_with_fewer_coefficients() {
+    // The box and the capsule have kinks (their medial axes), where refinement splits cells
+    // and hands their degree down: truncation lowers those degrees again. Against the plain
+    // construction at the same target, the true RMS error stays within 1.5 × the target and
+    // the field gets smaller.
+    let target = 1e-3;
+    for shape in [Shape::cuboid(), Shape::capsule()] {
+        let b = shape.bounds();
+        let domain = Aabb::new(b.min.map(|v| v - 0.2), b.max.map(|v| v + 0.2));
+        let exact = |p: [f64; 3]| shape.distance(p);
+        let mut results = Vec::new();
+        for truncation in [1.0, 0.7] {
+            let o = HpOptions {
+                truncation,
+                ..rms_options(target, &domain)
+            };
+            let (bytes, field) = hp_bytes(&exact, domain, &o, Precision::F64);
+            let c = Container::from_bytes(&bytes).unwrap();
+            let sdf = HpSdfRef::new(&c).unwrap();
+            let (rms, _) = errors(&sdf, &exact, &domain, 20_000);
+            let ext = domain.extent();
+            let est = (field.stats.unweighted_error / (ext[0] * ext[1] * ext[2])).sqrt();
+            assert!(est <= target * 1.0001, "{}: estimate {est}", shape.name());
+            assert!(rms <= 1.5 * target, "{}: RMS {rms}", shape.name());
+            results.push((field.coeffs.len(), rms));
+        }
+        let [(plain, rms_plain), (cut, rms_cut)] = results[..] else {
+            unreachable!()
+        };
+        println!(
+            "{}: {plain} coefficients (RMS {rms_plain:.3e}) -> {cut} with truncation (RMS {rms_cut:.3e})",
+            shape.name()
+        );
+        assert!(
+            (cut as f64) < 0.9 * plain as f64,
+            "{}: {plain} -> {cut} coefficients",
+            shape.name()
+        );
+    }
 }

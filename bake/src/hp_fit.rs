@@ -27,6 +27,7 @@ use seam_formats::Aabb;
 use seam_formats::hp_sdf::{LEAF_BIT, MAX_DEGREE, MAX_DEPTH, coefficient_count, pack_leaf};
 use seam_runtime::legendre::{self, NORM};
 
+use crate::degree_truncation;
 use crate::quadrature::GaussLegendre;
 
 /// A signed distance function to fit: negative inside, positive outside.
@@ -131,6 +132,10 @@ pub struct HpOptions {
     pub recompute_every: usize,
     /// Which aggregate is compared with τ.
     pub stop_on: StopMeasure,
+    /// Degree truncation ([`crate::degree_truncation`]): refinement stops at `truncation × τ`,
+    /// then leaf degrees are lowered, cheapest error per saved coefficient first, while the
+    /// aggregate stays ≤ τ. In (0, 1]; 1 turns it off (the thesis' algorithm).
+    pub truncation: f64,
 }
 
 /// The aggregate that the tolerance bounds.
@@ -163,6 +168,7 @@ impl Default for HpOptions {
             max_coefficients: 200_000_000,
             recompute_every: 1000,
             stop_on: StopMeasure::Weighted,
+            truncation: 1.0,
         }
     }
 }
@@ -477,6 +483,12 @@ fn check_options(o: &HpOptions, domain: &Aabb) -> Result<(), HpError> {
         }
         _ => {}
     }
+    if !(o.truncation > 0.0 && o.truncation <= 1.0) {
+        return bad(format!(
+            "truncation {} must lie in (0, 1] (1: off)",
+            o.truncation
+        ));
+    }
     if o.batch_size == 0 || o.recompute_every == 0 {
         return bad("batch size and recompute interval must be positive".to_owned());
     }
@@ -586,8 +598,10 @@ pub fn build(
     };
     let mut since_recompute = 0usize;
 
-    // Lines 10–30, a batch of the worst cells at a time.
-    'refine: while total > o.tolerance {
+    // Lines 10–30, a batch of the worst cells at a time, to the tighter target when the
+    // degree truncation spends the difference afterwards.
+    let target = o.tolerance * o.truncation;
+    'refine: while total > target {
         let mut batch = Vec::with_capacity(o.batch_size);
         while batch.len() < o.batch_size {
             let Some(entry) = queue.pop() else { break };
@@ -667,7 +681,7 @@ pub fn build(
                 since_recompute = 0;
                 total = leaf_sum(&cells, measure);
             }
-            if total <= o.tolerance {
+            if total <= target {
                 stats.stop = StopReason::Tolerance;
                 break 'refine;
             }
@@ -689,12 +703,16 @@ pub fn build(
             evaluations: fitter.evaluations.load(AtomicOrdering::Relaxed),
         });
     }
-    if total <= o.tolerance {
+    if total <= target {
         stats.stop = StopReason::Tolerance;
+    }
+    if o.truncation < 1.0 {
+        let total = leaf_sum(&cells, measure);
+        n_coeffs = truncate_degrees(&mut cells, o, o.tolerance - total);
     }
     stats.history.push(HistoryPoint {
         coefficients: n_coeffs,
-        error: total,
+        error: leaf_sum(&cells, measure),
     });
     stats.estimated_error = leaf_sum(&cells, Fit::weighted);
     stats.unweighted_error = leaf_sum(&cells, |f| f.error);
@@ -721,6 +739,49 @@ pub fn build(
         coeffs,
         stats,
     })
+}
+
+/// The degree truncation of [`HpOptions::truncation`] on the leaves of `cells`, spending at
+/// most `budget` of the aggregate error; returns the coefficient count after it. A truncated
+/// leaf's error estimate grows by the energy it dropped (its estimate stays the estimate of
+/// its remaining error), and its nearness weight stays (the mean, ĉ_000, is kept).
+fn truncate_degrees(cells: &mut [Cell], o: &HpOptions, budget: f64) -> u64 {
+    let leaf_ids: Vec<usize> = (0..cells.len())
+        .filter(|&i| cells[i].first_child == 0)
+        .collect();
+    let jacobian = |c: &Cell| c.size[0] * c.size[1] * c.size[2] / 8.0;
+    let degrees = {
+        let leaves: Vec<degree_truncation::Leaf<'_>> = leaf_ids
+            .iter()
+            .map(|&i| {
+                let c = &cells[i];
+                let kappa = match o.stop_on {
+                    StopMeasure::Weighted => c.fit.kappa,
+                    StopMeasure::Unweighted => 1.0,
+                };
+                degree_truncation::Leaf {
+                    coeffs: &c.fit.coeffs,
+                    degree: c.degree,
+                    weight: kappa * jacobian(c),
+                }
+            })
+            .collect();
+        degree_truncation::plan(&leaves, budget.max(0.0), 0).0
+    };
+    let mut n = 0;
+    for (&i, &q) in leaf_ids.iter().zip(&degrees) {
+        let c = &mut cells[i];
+        if q < c.degree {
+            let dropped: f64 = (q + 1..=c.degree)
+                .map(|d| degree_truncation::shell_energy(&c.fit.coeffs, c.degree, d))
+                .sum();
+            c.fit.error += jacobian(c) * dropped;
+            c.fit.coeffs = degree_truncation::truncated(&c.fit.coeffs, c.degree, q);
+            c.degree = q;
+        }
+        n += c.fit.coeffs.len() as u64;
+    }
+    n
 }
 
 /// Lines 12–16: estimate the improvement of p- and h-refinement (Eq. 5.7–5.9, with the

@@ -38,6 +38,7 @@
 )]
 
 pub mod continuity;
+pub mod degree_truncation;
 pub mod density_bake;
 pub mod distance;
 pub mod fluid_placement;

@@ -5,7 +5,7 @@
 //! ```
 //!
 //! EXPERIMENT is one of `convergence`, `table52`, `table51`, `quadrature`, `precision`,
-//! `continuity`, `dense`, `alpha` or `all`; MESH_DIR defaults to `../shared/assets/meshes`.
+//! `continuity`, `dense`, `truncation`, `alpha` or `all`; MESH_DIR defaults to `../shared/assets/meshes`.
 //! Markdown goes to standard output, plots to `docs/results/*.png`.
 
 use std::path::{Path, PathBuf};
@@ -52,6 +52,9 @@ fn main() -> Res {
     }
     if all || what == "dense" {
         dense(&meshes)?;
+    }
+    if all || what == "truncation" {
+        truncation(&meshes)?;
     }
     if all || what == "alpha" {
         alpha(&meshes)?;
@@ -332,13 +335,19 @@ fn dense(meshes: &Path) -> Res {
         "| hp-SDF | bytes | RMS | max | value (ns) | dense grid | bytes | RMS | max | value (ns) | RMS ratio grid/hp |"
     );
     println!("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|");
-    for target in [2e-3, 5e-4, 2e-4] {
-        let f = hp_fit::build(
-            &m.distance,
-            m.domain,
-            &rms_options(target, &m.domain),
-            &mut |_| {},
-        )?;
+    for (target, truncation) in [
+        (2e-3, 1.0),
+        (2e-3, 0.7),
+        (5e-4, 1.0),
+        (5e-4, 0.7),
+        (2e-4, 1.0),
+        (2e-4, 0.7),
+    ] {
+        let o = HpOptions {
+            truncation,
+            ..rms_options(target, &m.domain)
+        };
+        let f = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
         let bytes = field_bytes(&f, Precision::F32);
         let c = container(&f, Precision::F32)?;
         let sdf = HpSdfRef::new(&c)?;
@@ -386,13 +395,89 @@ fn dense(meshes: &Path) -> Res {
         });
         let nodes = g.nodes;
         println!(
-            "| RMS target {target:.0e}, {} leaves | {bytes} | {rms:.3e} | {max:.3e} | {v:.0} | {}×{}×{} | {} | {grms:.3e} | {gmax:.3e} | {gv:.0} | {:.1} |",
+            "| RMS target {target:.0e}{}, {} leaves | {bytes} | {rms:.3e} | {max:.3e} | {v:.0} | {}×{}×{} | {} | {grms:.3e} | {gmax:.3e} | {gv:.0} | {:.1} |",
+            if truncation < 1.0 {
+                ", truncation 0.7"
+            } else {
+                ""
+            },
             f.leaves.len(),
             nodes[0],
             nodes[1],
             nodes[2],
             nodes[0] as usize * nodes[1] as usize * nodes[2] as usize * 4,
             grms / rms
+        );
+    }
+    Ok(())
+}
+
+/// Degree truncation (`degree_truncation`): the same targets with and without it, a sweep of
+/// the factor, and the thesis settings.
+fn truncation(meshes: &Path) -> Res {
+    println!("\n## Degree truncation\n");
+    let m = normalized(meshes, "bunny.obj")?;
+    println!(
+        "bunny.obj, base grid 6³, α = 8, f64 coefficients; refinement to F × τ, then leaf degrees lowered (cheapest error per saved coefficient first) back up to τ. True errors on 200k uniform points, query times single thread on 1M uniform points (min of 9).\n"
+    );
+    println!(
+        "| settings | F | bake (s) | leaves | coefficients | bytes | degrees | estimated RMS | true RMS | true max | value (ns) | value+grad (ns) |"
+    );
+    println!("|---|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|");
+    let v = volume(&m.domain);
+    let rows: Vec<(String, HpOptions, f64)> = [1e-3, 5e-4, 3e-4]
+        .into_iter()
+        .flat_map(|t| {
+            let m = &m;
+            [1.0, 0.9, 0.7, 0.5]
+                .into_iter()
+                .filter(move |&f| t == 5e-4 || f == 1.0 || f == 0.7)
+                .map(move |f| {
+                    (
+                        format!("RMS target {t:.0e}, no nearness"),
+                        HpOptions {
+                            truncation: f,
+                            ..rms_options(t, &m.domain)
+                        },
+                        f,
+                    )
+                })
+        })
+        .chain([1.0, 0.7].into_iter().map(|f| {
+            (
+                "thesis (τ = 1e-6, θ = 4)".to_owned(),
+                HpOptions {
+                    truncation: f,
+                    ..HpOptions::default()
+                },
+                f,
+            )
+        }))
+        .collect();
+    for (name, o, f) in rows {
+        let t = Instant::now();
+        let field = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
+        let secs = t.elapsed().as_secs_f64();
+        let c = container(&field, Precision::F64)?;
+        let sdf = HpSdfRef::new(&c)?;
+        let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 200_000);
+        let (qv, qg) = query_times(&sdf, &m.domain);
+        let degrees = field
+            .stats
+            .degree_histogram
+            .iter()
+            .enumerate()
+            .filter(|(_, h)| h.0 > 0)
+            .map(|(d, _)| d)
+            .collect::<Vec<_>>();
+        println!(
+            "| {name} | {f} | {secs:.1} | {} | {} | {} | {}–{} | {:.3e} | {rms:.3e} | {max:.3e} | {qv:.0} | {qg:.0} |",
+            field.leaves.len(),
+            field.coeffs.len(),
+            field_bytes(&field, Precision::F64),
+            degrees.first().copied().unwrap_or(0),
+            degrees.last().copied().unwrap_or(0),
+            (field.stats.unweighted_error / v).sqrt(),
         );
     }
     Ok(())

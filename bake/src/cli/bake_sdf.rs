@@ -96,6 +96,11 @@ pub(crate) struct SdfArgs {
     /// Bias α of the hp decision (Eq. 5.8); larger favours h-refinement.
     #[arg(long, default_value_t = 8.0)]
     alpha: f64,
+    /// Degree truncation: refine to F × the target (squared-error aggregate), then lower leaf
+    /// degrees, cheapest error per coefficient first, back up to the target (a third fewer
+    /// coefficients on the bunny at the same true error; docs/results/hp-sdf.md). 1: off.
+    #[arg(long, value_name = "F", default_value_t = 0.7)]
+    truncation: f64,
     /// Weak continuity post-process with regularization β (Sect. 5.4).
     #[arg(long, value_name = "BETA")]
     continuity: Option<f64>,
@@ -161,6 +166,7 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         alpha: args.alpha,
         nearness,
         quadrature: QuadratureRule::Extra(args.quadrature_extra),
+        truncation: args.truncation,
         ..HpOptions::default()
     };
     let options = SdfBakeOptions {
@@ -279,6 +285,7 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         "max_depth": args.max_depth,
         "initial_degree": options.hp.initial_degree,
         "alpha": args.alpha,
+        "truncation": args.truncation,
         "nearness": format!("{:?}", args.nearness).to_lowercase(),
         "theta": args.theta,
         "quadrature_points": format!("p + 1 + {}", args.quadrature_extra),
