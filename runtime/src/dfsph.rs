@@ -1406,7 +1406,7 @@ impl Dfsph {
         // particle over a boundary's band, beyond the projection's reach. A step therefore
         // moves no particle farther than r/2: a bound that only acts when the CFL condition
         // is violated 2.5-fold (λ ≤ 1), and then the next step shortens.
-        let reach = 0.5 * self.kernel.radius();
+        let reach = 0.9 * self.kernel.radius();
         let v = std::mem::take(&mut self.v);
         self.particles
             .x
