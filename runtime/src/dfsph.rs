@@ -43,8 +43,8 @@
 //! velocity component into the boundary. The CFL step bounds a step's displacement by
 //! `0.8 λ r_p`, less than the band's depth `r = 4 r_p` for `λ ≤ 1`, so a moving particle cannot
 //! jump over the band; should a pressure solve produce speeds far beyond the CFL estimate, the
-//! advection moves no particle farther than `r/2` in one step (which only acts when the CFL
-//! condition is violated 2.5-fold). A particle *placed* deeper than `r` inside a boundary lies in a culled
+//! advection moves no particle farther than `0.9 r` in one step (which only acts when the CFL
+//! condition is violated 4.5-fold; it never does in the shipped scenes). A particle *placed* deeper than `r` inside a boundary lies in a culled
 //! cell, where the map reports nothing: scene loading (`seam_bake::fluid_placement`) pushes
 //! particles that start inside a solid out by the exact distance, and [`Dfsph::relax`] spreads
 //! the compressed fluid before time starts. Particles are never NaN: positions stay finite
@@ -1404,8 +1404,10 @@ impl Dfsph {
         // The CFL step comes from the last step's speeds; a pressure solve that produces far
         // faster ones (a badly compressed start, an extreme body impact) could carry a
         // particle over a boundary's band, beyond the projection's reach. A step therefore
-        // moves no particle farther than r/2: a bound that only acts when the CFL condition
-        // is violated 2.5-fold (λ ≤ 1), and then the next step shortens.
+        // moves no particle farther than 0.9 r, still inside the band: a bound that only acts
+        // when the CFL condition is violated 4.5-fold (λ ≤ 1), and then the next step shortens
+        // (r/2 acted when a paddle struck the fluid in water_wheels.json and held a particle
+        // back where the paddle then caught it).
         let reach = 0.9 * self.kernel.radius();
         let v = std::mem::take(&mut self.v);
         self.particles
