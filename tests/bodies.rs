@@ -281,8 +281,19 @@ fn coupled_runs_are_identical_for_one_and_two_threads() {
         pool.install(|| {
             let cache = tempfile::tempdir().unwrap();
             let mut sim = simulate(json, &cache);
+            // Energy: the fluid can gain at most the potential energy of its fall (the block
+            // is 0.28 m high) and the ball's spin. Explicit friction coupling once pumped a
+            // light body here until the run blew up (1e10 J), identically for any thread count.
+            let fluid_mass = sim.solver.mass() * sim.solver.particles.len() as f64;
+            let bound = fluid_mass * 9.81 * 0.28 + 1.0;
             for _ in 0..60 {
-                sim.step();
+                let s = sim.step();
+                assert!(
+                    s.kinetic_energy < bound,
+                    "kinetic energy {} J exceeds {bound} J at t = {}",
+                    s.kinetic_energy,
+                    sim.solver.time()
+                );
             }
             let b = &sim.solver.bodies[0];
             (

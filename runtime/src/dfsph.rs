@@ -856,37 +856,60 @@ impl Dfsph {
             let bd = &self.boundaries[b];
             let p = &self.particles;
             let at = &self.at;
-            let dv: Vec<Vector3<f64>> = (0..p.len())
+            let dv: Vec<(Vector3<f64>, f64)> = (0..p.len())
                 .into_par_iter()
                 .with_min_len(512)
                 .map(|i| {
                     let k = p.kappa[i] + p.kappa_v[i];
                     if at[i].rho <= 0.0 || k <= 0.0 {
-                        return Vector3::zeros();
+                        return (Vector3::zeros(), 0.0);
                     }
                     let Some(s) = Dfsph::sample_one(bd, &bd.rotation, &bd.translation, &p.x[i])
                     else {
-                        return Vector3::zeros();
+                        return (Vector3::zeros(), 0.0);
                     };
                     let g = s.grad.norm();
                     if g <= 0.0 {
-                        return Vector3::zeros();
+                        return (Vector3::zeros(), 0.0);
                     }
                     let n = s.grad / g;
                     let rel = self.v[i] - bd.velocity_at(&p.x[i]);
                     let t = rel - n * rel.dot(&n);
                     // Δt µ (p/ρ²) ‖∇ρ_B‖, with p/ρ² = κ/ρ; at most the whole slip.
                     let c = (dt * mu * k / p.density[i] * g).min(1.0);
-                    -t * c
+                    (-t * c, c)
                 })
                 .collect();
+            // The clamp above keeps friction from reversing a particle's slip against a body
+            // of infinite mass. A body of finite mass moves too: the whole exchange is scaled by
+            // λ = 1 / (1 + Σ m c_i k_i), with k_i the body's inverse effective mass along the
+            // slip at x_i, so that neither side overshoots the common velocity even when all
+            // contacts push the body the same way (without it a light body with strong
+            // friction gains speed from the exchange each step and the coupling blows up).
+            let body = bd.body.map(|id| &self.bodies[id.0 as usize]);
+            let lambda = match body {
+                Some(body) => {
+                    let load: f64 = dv
+                        .iter()
+                        .zip(&self.particles.x)
+                        .map(|((d, c), x)| {
+                            let n = d.norm();
+                            if n > 0.0 {
+                                self.mass * c * body.inverse_mass_along(x, &(d / n))
+                            } else {
+                                0.0
+                            }
+                        })
+                        .sum();
+                    1.0 / (1.0 + load)
+                }
+                None => 1.0,
+            };
             let mut j = Vector3::zeros();
             let mut l = Vector3::zeros();
-            let c = bd
-                .body
-                .map(|id| self.bodies[id.0 as usize].position)
-                .unwrap_or_default();
-            for (i, d) in dv.iter().enumerate() {
+            let c = body.map(|body| body.position).unwrap_or_default();
+            for (i, (d, _)) in dv.iter().enumerate() {
+                let d = d * lambda;
                 self.v[i] += d;
                 let ji = -d * self.mass;
                 j += ji;
