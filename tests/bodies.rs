@@ -30,43 +30,61 @@ fn momenta(sim: &Simulation) -> (Vector3<f64>, Vector3<f64>) {
 
 #[test]
 fn fluid_and_a_free_body_conserve_momentum_without_gravity() {
-    // A block of fluid thrown at a free, frictional box; nothing else in the world.
-    let json = r#"{
-        "solver": { "particle_radius": 0.025, "gravity": [0, 0, 0], "viscosity": 0 },
-        "fluid": [ { "min": [-0.45, -0.1, -0.1], "max": [-0.2, 0.15, 0.15], "velocity": [2, 0.3, 0] } ],
-        "boundaries": [ {
-            "geometry": { "box": { "half": [0.1, 0.15, 0.15] } },
-            "translation": [0.0, 0.05, 0.03],
-            "rotation": { "axis": [0, 0, 1], "angle": 20 },
-            "friction": 200,
-            "cell_size": 0.05,
-            "motion": { "dynamic": { "density": 1000 } }
-        } ]
-    }"#;
-    let cache = tempfile::tempdir().unwrap();
-    let mut sim = simulate(json, &cache);
-    let (p0, l0) = momenta(&sim);
-    let mut hit = 0.0f64;
-    for _ in 0..150 {
-        let s = sim.step();
-        assert_eq!(s.projected, 0, "a projection would inject momentum");
-        hit = hit.max(sim.solver.bodies[0].fluid_impulse.norm());
+    // A block of fluid thrown at a free, frictional box; nothing else in the world. Also a box
+    // lighter than the fluid (density 200): the friction exchange once pumped energy into such
+    // a body until the run blew up (kinetic energy 13 J -> 2.9e3 J at density 400).
+    for density in [1000, 200] {
+        let json = r#"{
+            "solver": { "particle_radius": 0.025, "gravity": [0, 0, 0], "viscosity": 0 },
+            "fluid": [ { "min": [-0.45, -0.1, -0.1], "max": [-0.2, 0.15, 0.15], "velocity": [2, 0.3, 0] } ],
+            "boundaries": [ {
+                "geometry": { "box": { "half": [0.1, 0.15, 0.15] } },
+                "translation": [0.0, 0.05, 0.03],
+                "rotation": { "axis": [0, 0, 1], "angle": 20 },
+                "friction": 200,
+                "cell_size": 0.05,
+                "motion": { "dynamic": { "density": DENSITY } }
+            } ]
+        }"#
+        .replace("DENSITY", &density.to_string());
+        let cache = tempfile::tempdir().unwrap();
+        let mut sim = simulate(&json, &cache);
+        let (p0, l0) = momenta(&sim);
+        let body_energy = |sim: &Simulation| {
+            let b = &sim.solver.bodies[0];
+            0.5 * b.mass_properties.mass * b.linear_velocity.norm_squared()
+        };
+        let mut hit = 0.0f64;
+        let mut e0 = None;
+        for _ in 0..150 {
+            let s = sim.step();
+            assert_eq!(s.projected, 0, "a projection would inject momentum");
+            hit = hit.max(sim.solver.bodies[0].fluid_impulse.norm());
+            // Without gravity nothing adds energy: the fluid's and the body's translation
+            // stay below the fluid's initial kinetic energy (plus the solver's small error).
+            let e = s.kinetic_energy + body_energy(&sim);
+            let e0 = *e0.get_or_insert(s.kinetic_energy.max(e));
+            assert!(
+                e < 1.05 * e0,
+                "density {density}: kinetic energy {e} J from {e0} J"
+            );
+        }
+        let (p1, l1) = momenta(&sim);
+        let body = &sim.solver.bodies[0];
+        println!(
+            "density {density}: P {p0:?} → {p1:?}; L {l0:?} → {l1:?}; body v {:?} ω {:?}; largest impulse per step {hit:.3e}",
+            body.linear_velocity, body.angular_velocity
+        );
+        // The body was hit hard: it moves and turns.
+        assert!(body.linear_velocity.x > 0.05 * p0.x / (body.mass_properties.mass + 1.0));
+        assert!(body.angular_velocity.norm() > 1e-3);
+        // Exchanged exactly: only rounding remains.
+        assert!((p1 - p0).norm() < 1e-9 * p0.norm(), "{p0} → {p1}");
+        assert!(
+            (l1 - l0).norm() < 1e-9 * (l0.norm() + p0.norm()),
+            "{l0} → {l1}"
+        );
     }
-    let (p1, l1) = momenta(&sim);
-    let body = &sim.solver.bodies[0];
-    println!(
-        "P {p0:?} → {p1:?}; L {l0:?} → {l1:?}; body v {:?} ω {:?}; largest impulse per step {hit:.3e}",
-        body.linear_velocity, body.angular_velocity
-    );
-    // The body was hit hard: it moves and turns.
-    assert!(body.linear_velocity.x > 0.05 * p0.x / (body.mass_properties.mass + 1.0));
-    assert!(body.angular_velocity.norm() > 1e-3);
-    // Exchanged exactly: only rounding remains.
-    assert!((p1 - p0).norm() < 1e-9 * p0.norm(), "{p0} → {p1}");
-    assert!(
-        (l1 - l0).norm() < 1e-9 * (l0.norm() + p0.norm()),
-        "{l0} → {l1}"
-    );
 }
 
 /// Immersion depth of a sphere of radius `r` floating with density ratio `s` (< 1): the cap
