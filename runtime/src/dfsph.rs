@@ -1363,13 +1363,7 @@ impl Dfsph {
             self.v.clear();
             self.v.resize(n, Vector3::zeros());
             self.solve_density(dt);
-            let v = std::mem::take(&mut self.v);
-            self.particles
-                .x
-                .par_iter_mut()
-                .zip(&v)
-                .for_each(|(x, vi)| *x += clamp_length(vi * dt, reach));
-            self.v = v;
+            self.advect(dt, reach);
             self.update_neighbors_and_factors(&mut timings);
             error = max_error(&self.particles.density);
             steps += 1;
@@ -1387,6 +1381,16 @@ impl Dfsph {
             *v = by_id.get(*id as usize).copied().unwrap_or_default();
         }
         (steps, error)
+    }
+
+    /// `x += Δt v` with the predicted velocities, each displacement at most `reach` long.
+    fn advect(&mut self, dt: f64, reach: f64) {
+        let v = &self.v;
+        self.particles
+            .x
+            .par_iter_mut()
+            .zip(v)
+            .for_each(|(x, vi)| *x += clamp_length(vi * dt, reach));
     }
 
     /// One simulation step (Algorithm 6.1, lines 8–18).
@@ -1431,14 +1435,7 @@ impl Dfsph {
         // when the CFL condition is violated 4.5-fold (λ ≤ 1), and then the next step shortens
         // (r/2 acted when a paddle struck the fluid in water_wheels.json and held a particle
         // back where the paddle then caught it).
-        let reach = 0.9 * self.kernel.radius();
-        let v = std::mem::take(&mut self.v);
-        self.particles
-            .x
-            .par_iter_mut()
-            .zip(&v)
-            .for_each(|(x, vi)| *x += clamp_length(vi * dt, reach));
-        self.v = v;
+        self.advect(dt, 0.9 * self.kernel.radius());
         self.steps += 1;
         stats.projected = self.update_neighbors_and_factors(&mut t);
         // 4. Divergence-free solver (Algorithm 6.2).
