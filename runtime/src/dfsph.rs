@@ -1311,20 +1311,24 @@ impl Dfsph {
     /// or warm start), each particle moving at most 0.4 r_p per pseudo-step (the CFL distance),
     /// until the largest density error is at most `tolerance` (relative to ρ0) or after
     /// `max_iterations`. Boundaries and bodies do not move and receive no impulse; time does not
-    /// advance; velocities are restored afterwards. Returns the pseudo-steps taken and the
+    /// advance; the particles keep their velocities. Returns the pseudo-steps taken and the
     /// largest density error left.
     ///
     /// ```
     /// use std::sync::Arc;
     /// use seam_runtime::dfsph::{Dfsph, DfsphParams, Particles};
     /// // Two layers of particles at half the spacing: twice the rest density, no boundary.
+    /// use nalgebra::Vector3;
     /// let mut p = Particles::block([0.0; 3], [0.5, 0.5, 0.5], 0.025);
     /// p.append(Particles::block([0.025, 0.025, 0.025], [0.525, 0.525, 0.525], 0.025));
+    /// let v0 = Vector3::new(0.3, 0.0, -0.1);
+    /// p.v.fill(v0);
     /// let mut sim = Dfsph::new(DfsphParams::default(), p, Vec::new());
     /// let (_, before) = sim.relax(0, 0.0);
     /// let (steps, after) = sim.relax(400, 0.05);
     /// assert!(before > 0.5 && after <= 0.05 && steps > 0, "{before} -> {after} in {steps}");
     /// assert_eq!(sim.time(), 0.0);
+    /// assert!(sim.particles.v.iter().all(|v| *v == v0));
     /// ```
     pub fn relax(&mut self, max_iterations: usize, tolerance: f64) -> (usize, f64) {
         let n = self.particles.len();
@@ -1335,13 +1339,8 @@ impl Dfsph {
         }
         let dt = self.params.dt_range[1];
         let reach = 0.4 * self.params.particle_radius;
-        // Velocities by particle id (the arrays are re-sorted on the way).
-        let mut by_id = vec![Vector3::zeros(); n];
-        for (id, v) in self.particles.id.iter().zip(&self.particles.v) {
-            if let Some(slot) = by_id.get_mut(*id as usize) {
-                *slot = *v;
-            }
-        }
+        // The pseudo-steps work on the predicted velocities (`self.v`) only; the particles'
+        // own velocities are re-sorted with them and otherwise untouched.
         let bodies = std::mem::take(&mut self.bodies);
         let motions: Vec<_> = self
             .boundaries
@@ -1377,9 +1376,6 @@ impl Dfsph {
         self.last_dt = last_dt;
         self.particles.kappa.iter_mut().for_each(|k| *k = 0.0);
         self.particles.kappa_v.iter_mut().for_each(|k| *k = 0.0);
-        for (id, v) in self.particles.id.iter().zip(self.particles.v.iter_mut()) {
-            *v = by_id.get(*id as usize).copied().unwrap_or_default();
-        }
         (steps, error)
     }
 
