@@ -50,20 +50,20 @@ pub struct Leaf<'a> {
     pub weight: f64,
 }
 
-/// Σ ĉ² over the coefficients of total degree exactly `q` of a degree-`p` expansion.
+/// Σ ĉ² over the coefficients of total degree exactly `q ≤ p` of a degree-`p` expansion (for
+/// `q = p` the estimate of Eq. 5.6 in reference units). Within the run of each `(a, b)`, the
+/// coefficient of degree `q` is the one with `c = q − a − b`.
 pub fn shell_energy(coeffs: &[f64], p: u32, q: u32) -> f64 {
-    let mut i = 0;
+    let mut start = 0;
     let mut s = 0.0;
     for a in 0..=p {
         for b in 0..=p - a {
-            for c in 0..=p - a - b {
-                if a + b + c == q
-                    && let Some(v) = coeffs.get(i)
-                {
-                    s += v * v;
-                }
-                i += 1;
+            if a + b <= q
+                && let Some(v) = coeffs.get(start + (q - a - b) as usize)
+            {
+                s += v * v;
             }
+            start += (p - a - b + 1) as usize;
         }
     }
     s

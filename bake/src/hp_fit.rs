@@ -417,7 +417,8 @@ impl Fitter<'_> {
             }
         }
         let volume = size[0] * size[1] * size[2];
-        let error = volume / 8.0 * top_degree_energy(&coeffs, p);
+        // Eq. 5.6 in reference units: the energy of the top-degree shell.
+        let error = volume / 8.0 * degree_truncation::shell_energy(&coeffs, p as u32, p as u32);
         let mean = coeffs.first().copied().unwrap_or(0.0) * NORM[0] * NORM[0] * NORM[0];
         Ok(Fit {
             coeffs,
@@ -425,23 +426,6 @@ impl Fitter<'_> {
             kappa: self.nearness.kappa(mean, self.diagonal),
         })
     }
-}
-
-/// Σ ĉ² over the coefficients of total degree exactly `p` (Eq. 5.6 in reference units).
-fn top_degree_energy(coeffs: &[f64], p: usize) -> f64 {
-    let mut i = 0;
-    let mut s = 0.0;
-    for a in 0..=p {
-        for b in 0..=p - a {
-            let n = p - a - b + 1;
-            // The last coefficient of each (a, b) run has c = p − a − b, total degree p.
-            if let Some(c) = coeffs.get(i + n - 1) {
-                s += c * c;
-            }
-            i += n;
-        }
-    }
-    s
 }
 
 fn check_options(o: &HpOptions, domain: &Aabb) -> Result<(), HpError> {
