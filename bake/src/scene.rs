@@ -191,6 +191,15 @@ pub struct FluidBlock {
     pub inside: StartInside,
 }
 
+impl FluidBlock {
+    /// The block's particles at radius `particle_radius`, moving at its velocity.
+    pub fn particles(&self, particle_radius: f64) -> Particles {
+        let mut p = Particles::lattice(self.min, self.max, particle_radius);
+        p.v.fill(Vector3::from(self.velocity));
+        p
+    }
+}
+
 /// What happens to fluid particles that start inside a boundary's solid (`"inside"` of a
 /// fluid block); see [`crate::fluid_placement`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -824,9 +833,7 @@ impl Scene {
     pub fn particles(&self) -> Particles {
         let mut all = Particles::default();
         for b in &self.fluid {
-            let mut p = Particles::lattice(b.min, b.max, self.solver.particle_radius);
-            p.v.fill(Vector3::from(b.velocity));
-            all.append(p);
+            all.append(b.particles(self.solver.particle_radius));
         }
         all
     }

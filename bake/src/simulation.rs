@@ -371,38 +371,32 @@ impl Simulation {
             let mut particles = Particles::default();
             let (mut removed, mut pushed) = (0, 0);
             for block in &scene.fluid {
-                let mut p = Particles::lattice(block.min, block.max, rp);
-                p.v.fill(Vector3::from(block.velocity));
-                let inside = |x: &Vector3<f64>| {
-                    placement
-                        .iter()
-                        .any(|(phi, solid)| phi(x).is_some_and(|v| solid.contains(v)))
-                };
+                let mut p = block.particles(rp);
                 let before = p.len();
                 match block.inside {
-                    StartInside::Remove => p.retain(|x| !inside(x)),
+                    StartInside::Remove => p.retain(|x| {
+                        !placement
+                            .iter()
+                            .any(|(phi, solid)| phi(x).is_some_and(|v| solid.contains(v)))
+                    }),
                     StartInside::PushOut => {
-                        let placed: Vec<Option<Vector3<f64>>> =
-                            p.x.par_iter()
-                                .map(|x| {
-                                    if inside(x) {
-                                        fluid_placement::place(*x, &placement, 0.5 * rp, 0.25 * rp)
-                                    } else {
-                                        Some(*x)
-                                    }
-                                })
-                                .collect();
+                        // `place` returns a particle outside every solid as it is, and `None`
+                        // for one it cannot push out (removed and counted).
+                        let placed: Vec<Option<Vector3<f64>>> = p
+                            .x
+                            .par_iter()
+                            .map(|x| fluid_placement::place(*x, &placement, 0.5 * rp, 0.25 * rp))
+                            .collect();
                         pushed +=
                             p.x.iter()
                                 .zip(&placed)
-                                .filter(|(x, q)| Some(**x) != **q)
+                                .filter(|(x, q)| q.is_some_and(|q| q != **x))
                                 .count();
                         let mut it = placed.iter();
                         p.retain(|_| it.next().is_some_and(Option::is_some));
                         for (x, q) in p.x.iter_mut().zip(placed.iter().flatten()) {
                             *x = *q;
                         }
-                        pushed -= before - p.len();
                     }
                 }
                 removed += before - p.len();
