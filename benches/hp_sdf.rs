@@ -21,6 +21,27 @@ use seam_runtime::sdf::HpSdfRef;
 
 const QUERIES: usize = 4096;
 
+/// The field of `options` and its container in `precision`; `None` if either step fails.
+fn bake(
+    exact: &MeshDistance,
+    domain: Aabb,
+    options: &HpOptions,
+    precision: Precision,
+) -> Option<(hp_fit::HpField, Container)> {
+    let field = hp_fit::build(exact, domain, options, &mut |_| {}).ok()?;
+    let bytes = sdf_bake::with_writer(
+        &field,
+        FrameMap::IDENTITY,
+        FrameMap::IDENTITY,
+        precision,
+        &Manifest::new("hp-sdf"),
+        |w| w.to_bytes(),
+    )
+    .ok()?;
+    let container = Container::from_bytes(&bytes).ok()?;
+    Some((field, container))
+}
+
 fn queries(c: &mut Criterion) {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../shared/assets/meshes/bunny.obj");
@@ -51,39 +72,15 @@ fn queries(c: &mut Criterion) {
         truncation: 0.7,
         ..HpOptions::default()
     };
-    let Ok(thesis_field) = hp_fit::build(&exact, domain, &thesis_options, &mut |_| {}) else {
-        return;
-    };
-    let Ok(thesis_bytes) = sdf_bake::with_writer(
-        &thesis_field,
-        FrameMap::IDENTITY,
-        FrameMap::IDENTITY,
-        Precision::F64,
-        &Manifest::new("hp-sdf"),
-        |w| w.to_bytes(),
-    ) else {
-        return;
-    };
-    let Ok(thesis_container) = Container::from_bytes(&thesis_bytes) else {
+    let Some((thesis_field, thesis_container)) =
+        bake(&exact, domain, &thesis_options, Precision::F64)
+    else {
         return;
     };
     let Ok(thesis) = HpSdfRef::new(&thesis_container) else {
         return;
     };
-    let Ok(field) = hp_fit::build(&exact, domain, &options, &mut |_| {}) else {
-        return;
-    };
-    let Ok(bytes) = sdf_bake::with_writer(
-        &field,
-        FrameMap::IDENTITY,
-        FrameMap::IDENTITY,
-        Precision::F32,
-        &Manifest::new("hp-sdf"),
-        |w| w.to_bytes(),
-    ) else {
-        return;
-    };
-    let Ok(container) = Container::from_bytes(&bytes) else {
+    let Some((field, container)) = bake(&exact, domain, &options, Precision::F32) else {
         return;
     };
     let Ok(sdf) = HpSdfRef::new(&container) else {
