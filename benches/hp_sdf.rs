@@ -4,6 +4,10 @@
 //! settings (τ = 1e-6, polynomial nearness θ = 4; f64, degree truncation 0.7 as the command
 //! line does).
 //!
+//! Two sets of points: 4096 (group `bunny_4096_random_queries`, with the exact query; their
+//! leaves stay cached between iterations) and 2²⁰ (`bunny_1m_random_queries`: most queries miss
+//! the caches, the figure to quote for uniformly random queries).
+//!
 //! `cargo bench -p seam-benches --bench hp_sdf`. Needs `../shared/assets/meshes/bunny.obj`
 //! (skipped with a notice otherwise). The two bakes at the start take about 25 s.
 
@@ -20,6 +24,7 @@ use seam_runtime::dense_grid::DenseGridField;
 use seam_runtime::sdf::HpSdfRef;
 
 const QUERIES: usize = 4096;
+const COLD_QUERIES: usize = 1 << 20;
 
 /// The field of `options` and its container in `precision`; `None` if either step fails.
 fn bake(
@@ -86,7 +91,7 @@ fn queries(c: &mut Criterion) {
     let Ok(sdf) = HpSdfRef::new(&container) else {
         return;
     };
-    let hp_bytes = field.coeffs.len() * 4 + field.leaves.len() * 8 + field.nodes.len() * 4;
+    let hp_bytes = field.coeffs.len() * 4 + field.nodes.len() * 8;
 
     // The dense f32 grid with at least the same bytes of samples.
     let longest = e[0].max(e[1]).max(e[2]);
@@ -131,16 +136,14 @@ fn queries(c: &mut Criterion) {
     let hp_rms = err(&|p| sdf.distance(p));
     println!(
         "thesis settings with truncation: {} leaves, {} bytes (f64), RMS {:.3e}",
-        thesis_field.leaves.len(),
-        thesis_field.coeffs.len() * 8
-            + thesis_field.leaves.len() * 8
-            + thesis_field.nodes.len() * 4,
+        thesis_field.leaf_count(),
+        thesis_field.coeffs.len() * 8 + thesis_field.nodes.len() * 8,
         err(&|p| thesis.distance(p))
     );
     let grid_rms = err(&|p| dense.value(p).unwrap_or(f64::NAN));
     println!(
         "hp-SDF: {} leaves, {hp_bytes} bytes (f32), RMS {hp_rms:.3e}; dense grid {:?} nodes, {} bytes, RMS {grid_rms:.3e}; RMS ratio grid/hp {:.1}",
-        field.leaves.len(),
+        field.leaf_count(),
         g.nodes,
         g.nodes.iter().map(|&v| v as usize).product::<usize>() * 4,
         grid_rms / hp_rms
@@ -188,6 +191,33 @@ fn queries(c: &mut Criterion) {
                 .map(|(v, g)| v + g.x)
                 .sum::<f64>()
         })
+    });
+    group.finish();
+
+    // The same queries on a million points: far more points than leaves, so that (unlike the
+    // 4096 points above, whose leaves stay in the caches between iterations) most queries
+    // fetch their leaf from memory, as uniformly random queries in a simulation would.
+    let cold: Vec<Point3<f64>> = uniform_points(&domain, COLD_QUERIES, 11)
+        .into_iter()
+        .map(Point3::from)
+        .collect();
+    let mut group = c.benchmark_group("bunny_1m_random_queries");
+    group.sample_size(10);
+    group.bench_function("hp_value", |b| {
+        b.iter(|| cold.iter().map(|p| sdf.distance(p)).sum::<f64>())
+    });
+    group.bench_function("thesis_hp_value", |b| {
+        b.iter(|| cold.iter().map(|p| thesis.distance(p)).sum::<f64>())
+    });
+    group.bench_function("thesis_hp_value_gradient", |b| {
+        b.iter(|| {
+            cold.iter()
+                .map(|p| thesis.distance_and_gradient(p).1.x)
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("dense_value", |b| {
+        b.iter(|| cold.iter().filter_map(|p| dense.value(p)).sum::<f64>())
     });
     group.finish();
 }

@@ -211,7 +211,7 @@ fn continuity_post_process_reduces_jumps() {
     let (_, mut field) = hp_bytes(&exact, domain, &rms_options(3e-3, &domain), Precision::F64);
     let before = field.coeffs.clone();
     let r = seam_bake::continuity::enforce(&mut field, 3.0).unwrap();
-    assert!(r.interfaces > field.leaves.len(), "{r:?}");
+    assert!(r.interfaces > field.leaf_count(), "{r:?}");
     assert!(r.jump_after < 0.5 * r.jump_before, "{r:?}");
     assert!(r.change < 3e-3, "{r:?}");
     // A larger β keeps the field closer to the original.
@@ -288,7 +288,7 @@ fn bad_meshes_are_refused_or_baked_with_winding_numbers() {
             }
             other => panic!(
                 "{name}: expected an invalid-mesh error, got {:?}",
-                other.map(|b| b.field.leaves.len())
+                other.map(|b| b.field.leaf_count())
             ),
         }
         let winding = SdfBakeOptions {
@@ -296,7 +296,7 @@ fn bad_meshes_are_refused_or_baked_with_winding_numbers() {
             ..quick.clone()
         };
         let baked = sdf_bake::bake_mesh(mesh, &winding, &mut |_| {}).unwrap();
-        assert!(!baked.field.leaves.is_empty());
+        assert!(baked.field.leaf_count() > 0);
     }
 }
 

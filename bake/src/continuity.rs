@@ -73,19 +73,13 @@ struct Interface {
 }
 
 /// Leaf boxes from the flattened octree.
-fn leaves_of(field: &HpField) -> Vec<Leaf> {
+/// The leaves, and for every node the index of its leaf in that list (`u32::MAX` for internal
+/// nodes).
+fn leaves_of(field: &HpField) -> (Vec<Leaf>, Vec<u32>) {
     let e = field.domain.extent();
     let base = [0, 1, 2].map(|a| e[a] / f64::from(field.grid[a]));
-    let mut out = vec![
-        Leaf {
-            lo: [0.0; 3],
-            size: [0.0; 3],
-            level: 0,
-            degree: 0,
-            offset: 0
-        };
-        field.leaves.len()
-    ];
+    let mut out = Vec::new();
+    let mut leaf_of_node = vec![u32::MAX; field.nodes.len()];
     let [nx, ny, _] = field.grid.map(|g| g as usize);
     let mut stack = Vec::new();
     for root in 0..field.grid.iter().map(|&g| g as usize).product() {
@@ -95,18 +89,19 @@ fn leaves_of(field: &HpField) -> Vec<Leaf> {
         while let Some((node, lo, size, level)) = stack.pop() {
             let n = field.nodes[node];
             if n & LEAF_BIT != 0 {
-                let leaf = (n & !LEAF_BIT) as usize;
-                let (offset, degree) = unpack_leaf(field.leaves[leaf]);
-                out[leaf] = Leaf {
+                let (offset, degree) = unpack_leaf(n);
+                leaf_of_node[node] = out.len() as u32;
+                out.push(Leaf {
                     lo,
                     size,
                     level,
                     degree: degree as usize,
                     offset: offset as usize,
-                };
+                });
             } else {
                 let half = size.map(|s| 0.5 * s);
-                for k in 0..8 {
+                // Reversed, so that leaves are listed in coefficient order.
+                for k in (0..8).rev() {
                     let clo =
                         [0, 1, 2].map(|a| lo[a] + if k >> a & 1 == 1 { half[a] } else { 0.0 });
                     stack.push((n as usize + k, clo, half, level + 1));
@@ -114,11 +109,11 @@ fn leaves_of(field: &HpField) -> Vec<Leaf> {
             }
         }
     }
-    out
+    (out, leaf_of_node)
 }
 
-/// The leaf containing `p`, if `p` is inside the domain.
-fn locate(field: &HpField, p: [f64; 3]) -> Option<u32> {
+/// The leaf containing `p` (its index in `leaves_of`), if `p` is inside the domain.
+fn locate(field: &HpField, leaf_of_node: &[u32], p: [f64; 3]) -> Option<u32> {
     let e = field.domain.extent();
     let mut cell = [0usize; 3];
     let mut u = [0.0; 3];
@@ -132,7 +127,8 @@ fn locate(field: &HpField, p: [f64; 3]) -> Option<u32> {
         u[a] = x - c as f64;
     }
     let [nx, ny, _] = field.grid.map(|g| g as usize);
-    let mut node = field.nodes[cell[0] + nx * (cell[1] + ny * cell[2])];
+    let mut index = cell[0] + nx * (cell[1] + ny * cell[2]);
+    let mut node = field.nodes[index];
     while node & LEAF_BIT == 0 {
         let mut child = node as usize;
         for (a, ua) in u.iter_mut().enumerate() {
@@ -140,12 +136,13 @@ fn locate(field: &HpField, p: [f64; 3]) -> Option<u32> {
             child += upper << a;
             *ua = 2.0 * *ua - upper as f64;
         }
+        index = child;
         node = field.nodes[child];
     }
-    Some(node & !LEAF_BIT)
+    Some(leaf_of_node[index])
 }
 
-fn interfaces_of(field: &HpField, leaves: &[Leaf]) -> Vec<Interface> {
+fn interfaces_of(field: &HpField, leaves: &[Leaf], leaf_of_node: &[u32]) -> Vec<Interface> {
     let mut out = Vec::new();
     for (i, l) in leaves.iter().enumerate() {
         for axis in 0..3 {
@@ -157,7 +154,9 @@ fn interfaces_of(field: &HpField, leaves: &[Leaf]) -> Vec<Interface> {
                 } else {
                     l.lo[axis] - eps
                 };
-                let Some(j) = locate(field, p) else { continue };
+                let Some(j) = locate(field, leaf_of_node, p) else {
+                    continue;
+                };
                 let r = &leaves[j as usize];
                 // Count each interface once: from the smaller leaf, or from the lower leaf of
                 // two equal ones.
@@ -429,8 +428,8 @@ pub fn enforce(field: &mut HpField, beta: f64) -> Result<ContinuityReport, Strin
         ));
     }
     let start = std::time::Instant::now();
-    let leaves = leaves_of(field);
-    let interfaces = interfaces_of(field, &leaves);
+    let (leaves, leaf_of_node) = leaves_of(field);
+    let interfaces = interfaces_of(field, &leaves, &leaf_of_node);
     let mut incident = vec![Vec::new(); leaves.len()];
     for (i, f) in interfaces.iter().enumerate() {
         incident[f.small as usize].push((i as u32, true));

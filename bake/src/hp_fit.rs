@@ -209,7 +209,8 @@ pub struct Progress {
 impl Progress {
     /// Bytes the field would take if written now (f64 coefficients).
     pub fn memory_bytes(&self) -> u64 {
-        self.coefficients * 8 + self.leaves as u64 * (8 + 4)
+        // One 8-byte node per leaf, and the internal nodes: a seventh as many.
+        self.coefficients * 8 + self.leaves as u64 * 8 * 8 / 7
     }
 }
 
@@ -267,14 +268,20 @@ pub struct HpField {
     pub grid: [u32; 3],
     /// `[p_max, l_max]`.
     pub limits: [u32; 2],
-    /// Octree nodes, roots first, subtrees in depth-first order.
-    pub nodes: Vec<u32>,
-    /// Packed leaves (offset, degree), in the order the nodes name them.
-    pub leaves: Vec<u64>,
+    /// Octree nodes with the leaf records as `seam_formats::hp_sdf` lays them out: roots
+    /// first, subtrees in depth-first order.
+    pub nodes: Vec<u64>,
     /// Reference-basis coefficients of every leaf.
     pub coeffs: Vec<f64>,
     /// What happened.
     pub stats: HpStats,
+}
+
+impl HpField {
+    /// Number of leaves.
+    pub fn leaf_count(&self) -> usize {
+        self.nodes.iter().filter(|&&n| n & LEAF_BIT != 0).count()
+    }
 }
 
 /// The fitted polynomial of one cell.
@@ -713,13 +720,12 @@ pub fn build(
     }
     stats.degree_histogram = degree_h;
     stats.depth_histogram = depth_h;
-    let (nodes, leaves, coeffs) = flatten(&cells, roots.len());
+    let (nodes, coeffs) = flatten(&cells, roots.len());
     Ok(HpField {
         domain,
         grid: o.base_grid,
         limits: [o.max_degree, o.max_depth],
         nodes,
-        leaves,
         coeffs,
         stats,
     })
@@ -822,9 +828,8 @@ fn leaf_sum(cells: &[Cell], f: impl Fn(&Fit) -> f64) -> f64 {
 
 /// Lays the octree out as in `seam_formats::hp_sdf`: roots first, then each subtree in
 /// depth-first order with the 8 children of a node consecutive.
-fn flatten(cells: &[Cell], n_roots: usize) -> (Vec<u32>, Vec<u64>, Vec<f64>) {
-    let mut nodes = vec![0u32; n_roots];
-    let mut leaves = Vec::new();
+fn flatten(cells: &[Cell], n_roots: usize) -> (Vec<u64>, Vec<f64>) {
+    let mut nodes = vec![0u64; n_roots];
     let mut coeffs = Vec::new();
     let mut stack = Vec::new();
     for root in 0..n_roots {
@@ -832,18 +837,17 @@ fn flatten(cells: &[Cell], n_roots: usize) -> (Vec<u32>, Vec<u64>, Vec<f64>) {
         while let Some((cid, slot)) = stack.pop() {
             let c = &cells[cid];
             if c.first_child == 0 {
-                nodes[slot] = LEAF_BIT | leaves.len() as u32;
-                leaves.push(pack_leaf(coeffs.len() as u64, c.degree));
+                nodes[slot] = pack_leaf(coeffs.len() as u64, c.degree);
                 coeffs.extend_from_slice(&c.fit.coeffs);
             } else {
                 let first = nodes.len();
                 nodes.resize(first + 8, 0);
-                nodes[slot] = first as u32;
+                nodes[slot] = first as u64;
                 for k in (0..8).rev() {
                     stack.push((c.first_child as usize + k, first + k));
                 }
             }
         }
     }
-    (nodes, leaves, coeffs)
+    (nodes, coeffs)
 }

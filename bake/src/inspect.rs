@@ -493,8 +493,8 @@ fn signed_picture(
 }
 
 /// The leaf cell of an hp-SDF that holds the field-frame point `q` (clamped into the
-/// domain): its index, degree and depth (0 for a base cell), by the same descent as the
-/// runtime's query.
+/// domain): an identifier (its node index, low 32 bits: enough to tell neighbouring cells
+/// apart), degree and depth (0 for a base cell), by the same descent as the runtime's query.
 fn locate_leaf(view: &HpSdfView<'_>, q: [f64; 3]) -> (u32, u32, u32) {
     let domain = view.domain();
     let e = domain.extent();
@@ -509,6 +509,7 @@ fn locate_leaf(view: &HpSdfView<'_>, q: [f64; 3]) -> (u32, u32, u32) {
     }
     let root = cell[0] + grid[0] as usize * (cell[1] + grid[1] as usize * cell[2]);
     let nodes = view.nodes();
+    let mut index = root as u64;
     let mut node = nodes.get(root).copied().unwrap_or(LEAF_BIT);
     let mut depth = 0;
     // Validation bounds the depth by l_max; the cap only guards the loop.
@@ -517,15 +518,18 @@ fn locate_leaf(view: &HpSdfView<'_>, q: [f64; 3]) -> (u32, u32, u32) {
         for (a, ua) in u.iter_mut().enumerate() {
             let t = 2.0 * *ua;
             let upper = u32::from(t >= 1.0);
-            child = child.wrapping_add(upper << a);
+            child = child.wrapping_add(u64::from(upper << a));
             *ua = t - f64::from(upper);
         }
         depth += 1;
-        node = nodes.get(child as usize).copied().unwrap_or(LEAF_BIT);
+        index = child;
+        node = usize::try_from(child)
+            .ok()
+            .and_then(|c| nodes.get(c).copied())
+            .unwrap_or(LEAF_BIT);
     }
-    let leaf = node & !LEAF_BIT;
-    let (_, degree) = unpack_leaf(view.leaves().get(leaf as usize).copied().unwrap_or(0));
-    (leaf, degree, depth)
+    let (_, degree) = unpack_leaf(node);
+    (index as u32, degree, depth)
 }
 
 /// The smallest and largest degree and depth of any leaf of the tree (from the leaf cells of

@@ -234,13 +234,12 @@ pub fn hp_sdf_cells(view: &HpSdfView<'_>) -> Vec<CellBox> {
     let e = domain.extent();
     let base = [0, 1, 2].map(|a| e[a] / f64::from(grid[a].max(1)));
     let nodes = view.nodes();
-    let leaves = view.leaves();
     let to_query = view.query_map().inverse();
-    let mut out = Vec::with_capacity(leaves.len());
+    let mut out = Vec::with_capacity(view.leaf_count());
     let roots = (grid.iter().map(|&g| g as usize).product::<usize>()).min(nodes.len());
     // (node, depth, lower corner in the field frame); children pushed in reverse so that they
     // pop in octant order.
-    let mut stack: Vec<(u32, u32, [f64; 3])> = Vec::new();
+    let mut stack: Vec<(u64, u32, [f64; 3])> = Vec::new();
     for r in 0..roots {
         let (nx, ny) = (grid[0] as usize, grid[1] as usize);
         let ijk = [r % nx, (r / nx) % ny, r / (nx * ny)];
@@ -249,8 +248,7 @@ pub fn hp_sdf_cells(view: &HpSdfView<'_>) -> Vec<CellBox> {
         while let Some((node, depth, min)) = stack.pop() {
             let size = base.map(|b| b / f64::from(1u32 << depth.min(31)));
             if node & LEAF_BIT != 0 || depth > view.l_max() {
-                let leaf = node & !LEAF_BIT;
-                let (_, degree) = unpack_leaf(leaves.get(leaf as usize).copied().unwrap_or(0));
+                let (_, degree) = unpack_leaf(node);
                 let max = [0, 1, 2].map(|a| min[a] + size[a]);
                 out.push(CellBox {
                     min: to_query.apply(min),
@@ -261,7 +259,11 @@ pub fn hp_sdf_cells(view: &HpSdfView<'_>) -> Vec<CellBox> {
                 continue;
             }
             for k in (0..8u32).rev() {
-                if let Some(&child) = nodes.get(node as usize + k as usize) {
+                let child = usize::try_from(node)
+                    .ok()
+                    .and_then(|n| n.checked_add(k as usize))
+                    .and_then(|i| nodes.get(i));
+                if let Some(&child) = child {
                     let cmin = [0, 1, 2].map(|a| min[a] + f64::from((k >> a) & 1) * 0.5 * size[a]);
                     stack.push((child, depth + 1, cmin));
                 }

@@ -287,7 +287,6 @@ pub fn with_writer<R>(
         grid: field.grid,
         limits: field.limits,
         nodes: &field.nodes,
-        leaves: &field.leaves,
         coeffs,
         query_map,
         mesh_map,

@@ -438,7 +438,7 @@ fn the_3d_views_tile_the_domain_and_match_the_asset() {
     let view = seam_formats::hp_sdf::HpSdfView::new(&c).unwrap();
     let domain = seam_runtime::sdf::HpSdfRef::from_view(&view).domain();
     let cells = hp_sdf_cells(&view);
-    assert_eq!(cells.len(), view.leaves().len());
+    assert_eq!(cells.len(), view.leaf_count());
     let volume = |min: [f64; 3], max: [f64; 3]| (0..3).map(|a| max[a] - min[a]).product::<f64>();
     let total: f64 = cells.iter().map(|c| volume(c.min, c.max)).sum();
     let whole = volume(domain.min, domain.max);

@@ -103,7 +103,7 @@ fn hp_sdf_recording_has_slices_cells_surface_gradients_mesh_and_histograms() {
     // One box per leaf cell of the asset.
     let c = Container::open(d.join("cube.seam")).unwrap();
     let view = seam_formats::hp_sdf::HpSdfView::new(&c).unwrap();
-    let leaves = view.leaves().len();
+    let leaves = view.leaf_count();
     assert_eq!(count(&e, "sdf/cells", "Boxes3D:half_sizes"), leaves);
     assert_eq!(count(&e, "sdf/cells", "Boxes3D:colors"), leaves);
     // The histograms have one bar per degree (depth) up to the largest, and count every leaf

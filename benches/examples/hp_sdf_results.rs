@@ -112,7 +112,7 @@ fn field_bytes(field: &HpField, precision: Precision) -> usize {
         Precision::F64 => 8,
         Precision::F32 => 4,
     };
-    field.coeffs.len() * c + field.leaves.len() * 8 + field.nodes.len() * 4
+    field.coeffs.len() * c + field.nodes.len() * 8
 }
 
 /// True RMS and max error against `exact` on `n` uniform points (in parallel).
@@ -197,7 +197,7 @@ fn table51() -> Res {
         let c = container(&f, Precision::F64)?;
         let sdf = HpSdfRef::new(&c)?;
         let (v, g) = query_times(&sdf, &domain);
-        rows_h.push((level, f.leaves.len(), v, g));
+        rows_h.push((level, f.leaf_count(), v, g));
     }
     let mut rows_p = Vec::new();
     for p in 1..=9u32 {
@@ -264,7 +264,7 @@ fn quadrature(meshes: &Path) -> Res {
             rule.points(2),
             rule.points(4),
             f.stats.evaluations,
-            f.leaves.len(),
+            f.leaf_count(),
             f.coeffs.len()
         );
     }
@@ -305,7 +305,7 @@ fn continuity(meshes: &Path) -> Res {
     let (rms0, max0) = true_error(&HpSdfRef::new(&c)?, &m.distance, &m.domain, 200_000);
     println!(
         "bunny.obj, a coarse field (RMS target 3e-3): {} leaves, {} coefficients; before the post-process: true RMS {rms0:.3e}, max {max0:.3e}.\n",
-        f0.leaves.len(),
+        f0.leaf_count(),
         f0.coeffs.len()
     );
     println!(
@@ -401,7 +401,7 @@ fn dense(meshes: &Path) -> Res {
             } else {
                 ""
             },
-            f.leaves.len(),
+            f.leaf_count(),
             nodes[0],
             nodes[1],
             nodes[2],
@@ -472,7 +472,7 @@ fn truncation(meshes: &Path) -> Res {
             .collect::<Vec<_>>();
         println!(
             "| {name} | {f} | {secs:.1} | {} | {} | {} | {}–{} | {:.3e} | {rms:.3e} | {max:.3e} | {qv:.0} | {qg:.0} |",
-            field.leaves.len(),
+            field.leaf_count(),
             field.coeffs.len(),
             field_bytes(&field, Precision::F64),
             degrees.first().copied().unwrap_or(0),
@@ -507,7 +507,7 @@ fn alpha(meshes: &Path) -> Res {
             let est = (f.stats.unweighted_error / volume(&m.domain)).sqrt();
             println!(
                 "| {a} | {target:.0e} | {} | {} | {} | {est:.3e} | {rms:.3e} | {v:.0} |",
-                f.leaves.len(),
+                f.leaf_count(),
                 degrees(&f),
                 field_bytes(&f, Precision::F64)
             );
@@ -700,7 +700,7 @@ fn table52(meshes: &Path) -> Res {
             "| {name} ({} v / {} f) | {base}³ | {tau:.0e} | {secs:.1} | {} | {:.2} MB | {} | {} | {rms:.3e} | {max:.3e} | {v:.0} | {g:.0} | {batched:.0} |",
             m.vertices,
             m.triangles,
-            f.leaves.len(),
+            f.leaf_count(),
             field_bytes(&f, Precision::F64) as f64 / 1e6,
             hist(&f.stats.degree_histogram),
             hist(&f.stats.depth_histogram),

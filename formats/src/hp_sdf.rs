@@ -5,22 +5,28 @@
 //! product basis of normalized Legendre polynomials (Eq. 5.4), stored as its
 //! `nc(p) = (p+1)(p+2)(p+3)/6` coefficients.
 //!
-//! Sections (layout version 1.0, docs/format.md "Asset kind hp-sdf"):
+//! Sections (layout version 2.0, docs/format.md "Asset kind hp-sdf"):
 //!
 //! | tag         | type       | count        | content |
 //! |-------------|------------|--------------|---------|
 //! | `domain`    | f64x3      | 2            | the field's domain, min and max corner, in the field frame |
 //! | `grid`      | u32        | 3            | base cells per axis `[nx, ny, nz]`, each ≥ 1 |
 //! | `limits`    | u32        | 2            | `[p_max, l_max]` the bake used; bounds every degree and depth |
-//! | `nodes`     | u32        | ≥ nx·ny·nz   | octree nodes; the first nx·ny·nz are the roots of the base cells (x fastest) |
-//! | `leaves`    | u64        | leaf count   | per leaf: `offset << 8 | degree`, offset = prefix sum of nc(degree) |
-//! | `coeffs`    | f64 or f32 | Σ nc(degree) | the coefficients of every leaf, leaf after leaf |
+//! | `nodes`     | u64        | ≥ nx·ny·nz   | octree nodes; the first nx·ny·nz are the roots of the base cells (x fastest) |
+//! | `coeffs`    | f64 or f32 | Σ nc(degree) | the coefficients of every leaf, leaf after leaf in depth-first order |
 //! | `querymap`  | f64        | 4            | `[s, tx, ty, tz]`: field point = s · query point + t |
 //! | `meshmap`   | f64        | 4            | `[s, tx, ty, tz]`: field point = s · mesh point + t |
 //!
-//! A node is a leaf when bit 31 is set; its low 31 bits are the leaf index. Otherwise the node
-//! is the index of the first of its 8 children, stored consecutively; child `k` covers the
-//! octant with `x` upper half if `k & 1`, `y` if `k & 2`, `z` if `k & 4`.
+//! A node is a leaf when bit 63 is set; its low bits are the leaf record `offset << 8 | degree`
+//! ([`pack_leaf`]): where its coefficients start in `coeffs`, and its degree. Otherwise the
+//! node is the index of the first of its 8 children, stored consecutively; child `k` covers
+//! the octant with `x` upper half if `k & 1`, `y` if `k & 2`, `z` if `k & 4`. The leaf record
+//! sits in the node itself so that a query's last octree step also fetches its leaf: layout
+//! 1.0 kept the records in a separate `leaves` section, one more dependent memory access per
+//! query (8 % of a random query's time on bunny).
+//!
+//! Leaves visited depth-first (root 0 first, children in octant order) hold consecutive
+//! coefficient ranges, starting at 0 and ending at the end of `coeffs`.
 //!
 //! Within a leaf of box `[a, b]`, a point maps to `t = 2 (x − a)/(b − a) − 1 ∈ [−1, 1]³` and
 //! the field is `f = Σ c_abc φ_a(t_x) φ_b(t_y) φ_c(t_z)` with `φ_k = √((2k+1)/2) L_k` and the
@@ -36,17 +42,15 @@ use crate::view::{self, ViewSpec};
 use crate::writer::{ContainerWriter, SectionOptions};
 
 /// Layout version (major, minor) written by this crate.
-pub const VERSION: (u16, u16) = (1, 0);
+pub const VERSION: (u16, u16) = (2, 0);
 /// `domain`: min and max corner, `f64x3` × 2.
 pub const DOMAIN: Tag = Tag::new("domain");
 /// `grid`: base cells per axis, `u32` × 3.
 pub const GRID: Tag = Tag::new("grid");
 /// `limits`: `[p_max, l_max]`, `u32` × 2.
 pub const LIMITS: Tag = Tag::new("limits");
-/// `nodes`: the octree, `u32`.
+/// `nodes`: the octree with the leaf records, `u64`.
 pub const NODES: Tag = Tag::new("nodes");
-/// `leaves`: packed coefficient offset and degree per leaf, `u64`.
-pub const LEAVES: Tag = Tag::new("leaves");
 /// `coeffs`: the coefficients, `f64` or `f32`.
 pub const COEFFS: Tag = Tag::new("coeffs");
 /// `querymap`: query frame → field frame, `f64` × 4.
@@ -58,14 +62,12 @@ pub const MESH_MAP: Tag = Tag::new("meshmap");
 pub const SPEC: ViewSpec = ViewSpec {
     kind: AssetKind::HpSdf,
     major: VERSION.0,
-    required: &[
-        DOMAIN, GRID, LIMITS, NODES, LEAVES, COEFFS, QUERY_MAP, MESH_MAP,
-    ],
+    required: &[DOMAIN, GRID, LIMITS, NODES, COEFFS, QUERY_MAP, MESH_MAP],
     optional: &[],
 };
 
-/// Bit 31 of a node marks a leaf.
-pub const LEAF_BIT: u32 = 1 << 31;
+/// Bit 63 of a node marks a leaf.
+pub const LEAF_BIT: u64 = 1 << 63;
 /// Largest magnitude of a coefficient, coordinate or translation, and the bounds of scales and
 /// domain extents: far enough from the f64 limits that no query can overflow into NaN.
 pub const MAGNITUDE_LIMIT: f64 = 1e100;
@@ -88,14 +90,21 @@ pub const fn coefficient_count(p: u32) -> u64 {
     (p + 1) * (p + 2) * (p + 3) / 6
 }
 
-/// Packs a leaf's coefficient offset and degree.
+/// The node of a leaf: [`LEAF_BIT`] and the packed coefficient offset (below 2⁵⁵) and degree.
+///
+/// ```
+/// use seam_formats::hp_sdf::{LEAF_BIT, pack_leaf, unpack_leaf};
+/// let node = pack_leaf(1234, 3);
+/// assert!(node & LEAF_BIT != 0);
+/// assert_eq!(unpack_leaf(node), (1234, 3));
+/// ```
 pub const fn pack_leaf(offset: u64, degree: u32) -> u64 {
-    (offset << 8) | degree as u64
+    LEAF_BIT | (offset << 8) | (degree & 0xff) as u64
 }
 
-/// A leaf's coefficient offset and degree.
-pub const fn unpack_leaf(leaf: u64) -> (u64, u32) {
-    (leaf >> 8, (leaf & 0xff) as u32)
+/// A leaf node's coefficient offset and degree (the leaf bit is ignored).
+pub const fn unpack_leaf(node: u64) -> (u64, u32) {
+    ((node & !LEAF_BIT) >> 8, (node & 0xff) as u32)
 }
 
 /// Coefficients in the precision they are stored in.
@@ -165,9 +174,9 @@ impl FrameMap {
 ///
 /// Validation checks every structural invariant, so that evaluation cannot index out of
 /// bounds or loop: every child index is in range and every node is reached exactly once from
-/// the roots (a tree, no cycles, no sharing), every leaf is referenced exactly once, depths
-/// are ≤ `l_max`, degrees ≤ `p_max`, the coefficient offsets are the prefix sums of the leaf
-/// sizes and end exactly at the end of `coeffs`, and every coefficient, coordinate, extent and
+/// the roots (a tree, no cycles, no sharing), depths are ≤ `l_max`, degrees ≤ `p_max`, the
+/// coefficient offsets are the prefix sums of the leaf sizes in depth-first order and end
+/// exactly at the end of `coeffs`, and every coefficient, coordinate, extent and
 /// frame map lies within [`MAGNITUDE_LIMIT`] bounds, so that no query overflows into NaN.
 #[derive(Debug, Clone, Copy)]
 pub struct HpSdfView<'a> {
@@ -175,8 +184,8 @@ pub struct HpSdfView<'a> {
     grid: [u32; 3],
     p_max: u32,
     l_max: u32,
-    nodes: &'a [u32],
-    leaves: &'a [u64],
+    nodes: &'a [u64],
+    leaf_count: usize,
     coeffs: Coeffs<'a>,
     query_map: FrameMap,
     mesh_map: FrameMap,
@@ -213,8 +222,7 @@ impl<'a> HpSdfView<'a> {
                 ),
             ));
         }
-        let nodes = container.section::<u32>(NODES)?;
-        let leaves = container.section::<u64>(LEAVES)?;
+        let nodes = container.section::<u64>(NODES)?;
         let n_base = match n_base {
             Some(n) if grid.iter().all(|&g| g >= 1) && n <= nodes.len() as u64 => n as usize,
             _ => {
@@ -227,7 +235,6 @@ impl<'a> HpSdfView<'a> {
                 ));
             }
         };
-        check_tree(nodes, n_base, leaves.len(), l_max).map_err(|p| invalid(NODES, p))?;
         let info = container.info(COEFFS)?;
         let coeffs = match info.element_type {
             ElementType::F64 => Coeffs::F64(container.section::<f64>(COEFFS)?),
@@ -239,7 +246,8 @@ impl<'a> HpSdfView<'a> {
                 ));
             }
         };
-        check_leaves(leaves, p_max, coeffs.len() as u64).map_err(|p| invalid(LEAVES, p))?;
+        let leaf_count = check_tree(nodes, n_base, l_max, p_max, coeffs.len() as u64)
+            .map_err(|p| invalid(NODES, p))?;
         let bad = match coeffs {
             Coeffs::F64(c) => c
                 .iter()
@@ -278,7 +286,7 @@ impl<'a> HpSdfView<'a> {
             p_max,
             l_max,
             nodes,
-            leaves,
+            leaf_count,
             coeffs,
             query_map: map(QUERY_MAP)?,
             mesh_map: map(MESH_MAP)?,
@@ -301,13 +309,13 @@ impl<'a> HpSdfView<'a> {
     pub fn l_max(&self) -> u32 {
         self.l_max
     }
-    /// The octree nodes (see the module documentation).
-    pub fn nodes(&self) -> &'a [u32] {
+    /// The octree nodes with the leaf records (see the module documentation).
+    pub fn nodes(&self) -> &'a [u64] {
         self.nodes
     }
-    /// The packed leaves.
-    pub fn leaves(&self) -> &'a [u64] {
-        self.leaves
+    /// Number of leaves.
+    pub fn leaf_count(&self) -> usize {
+        self.leaf_count
     }
     /// The coefficients.
     pub fn coeffs(&self) -> Coeffs<'a> {
@@ -323,20 +331,21 @@ impl<'a> HpSdfView<'a> {
     }
 }
 
-/// Checks that the nodes form one tree per root, reaching every node and every leaf exactly
-/// once, with depth ≤ `l_max`. Iterative (no recursion, so no stack overflow on hostile
-/// files); memory: one bit per node and per leaf.
+/// Checks that the nodes form one tree per root, reaching every node exactly once, with
+/// depth ≤ `l_max`, degrees ≤ `p_max`, and the leaves' coefficient ranges consecutive in
+/// depth-first order, covering exactly `n_coeffs`. Returns the number of leaves. Iterative (no
+/// recursion, so no stack overflow on hostile files); memory: one bit per node.
 fn check_tree(
-    nodes: &[u32],
+    nodes: &[u64],
     n_base: usize,
-    n_leaves: usize,
     l_max: u32,
-) -> std::result::Result<(), String> {
+    p_max: u32,
+    n_coeffs: u64,
+) -> std::result::Result<usize, String> {
     let mut seen_node = vec![0u64; nodes.len().div_ceil(64)];
-    let mut seen_leaf = vec![0u64; n_leaves.div_ceil(64)];
-    let mark = |bits: &mut [u64], i: usize| -> bool {
+    let mut mark = |i: usize| -> bool {
         let (w, b) = (i / 64, 1u64 << (i % 64));
-        match bits.get_mut(w) {
+        match seen_node.get_mut(w) {
             Some(word) if *word & b == 0 => {
                 *word |= b;
                 true
@@ -347,8 +356,9 @@ fn check_tree(
     let mut stack: Vec<(usize, u32)> = (0..n_base).rev().map(|r| (r, 0)).collect();
     let mut visited = 0usize;
     let mut leaves = 0usize;
+    let mut expected = 0u64;
     while let Some((i, depth)) = stack.pop() {
-        if !mark(&mut seen_node, i) {
+        if !mark(i) {
             return Err(format!(
                 "node {i} is reached twice (the nodes do not form a tree)"
             ));
@@ -356,18 +366,22 @@ fn check_tree(
         visited += 1;
         let node = nodes[i];
         if node & LEAF_BIT != 0 {
-            let leaf = (node & !LEAF_BIT) as usize;
-            if leaf >= n_leaves {
+            let (offset, degree) = unpack_leaf(node);
+            if degree > p_max {
                 return Err(format!(
-                    "node {i} names leaf {leaf}, but there are {n_leaves} leaves"
+                    "node {i} is a leaf of degree {degree} above p_max {p_max}"
                 ));
             }
-            if !mark(&mut seen_leaf, leaf) {
-                return Err(format!("leaf {leaf} is named by two nodes"));
+            if offset != expected {
+                return Err(format!(
+                    "leaf node {i} starts at coefficient {offset}, expected {expected} \
+                     (the sum of the sizes of the leaves before it, depth-first)"
+                ));
             }
+            expected += coefficient_count(degree);
             leaves += 1;
         } else {
-            let first = node as usize;
+            let first = usize::try_from(node).unwrap_or(usize::MAX);
             if first < n_base || first.checked_add(8).is_none_or(|end| end > nodes.len()) {
                 return Err(format!(
                     "node {i} names children {first}..{} outside {n_base}..{}",
@@ -390,36 +404,12 @@ fn check_tree(
             nodes.len()
         ));
     }
-    if leaves != n_leaves {
-        return Err(format!(
-            "{} of {n_leaves} leaves are not named by any node",
-            n_leaves - leaves
-        ));
-    }
-    Ok(())
-}
-
-/// Checks degrees and that the offsets are the prefix sums of the leaf sizes.
-fn check_leaves(leaves: &[u64], p_max: u32, n_coeffs: u64) -> std::result::Result<(), String> {
-    let mut expected = 0u64;
-    for (i, &leaf) in leaves.iter().enumerate() {
-        let (offset, degree) = unpack_leaf(leaf);
-        if degree > p_max {
-            return Err(format!("leaf {i} has degree {degree} above p_max {p_max}"));
-        }
-        if offset != expected {
-            return Err(format!(
-                "leaf {i} starts at coefficient {offset}, expected {expected}"
-            ));
-        }
-        expected += coefficient_count(degree);
-    }
     if expected != n_coeffs {
         return Err(format!(
             "the leaves hold {expected} coefficients, but `coeffs` has {n_coeffs}"
         ));
     }
-    Ok(())
+    Ok(leaves)
 }
 
 /// Coefficients to write, in the precision they are stored in.
@@ -440,10 +430,8 @@ pub struct HpSdfParts<'a> {
     pub grid: [u32; 3],
     /// `[p_max, l_max]`.
     pub limits: [u32; 2],
-    /// Octree nodes.
-    pub nodes: &'a [u32],
-    /// Packed leaves.
-    pub leaves: &'a [u64],
+    /// Octree nodes with the leaf records ([`pack_leaf`]).
+    pub nodes: &'a [u64],
     /// Coefficients.
     pub coeffs: CoeffsRef<'a>,
     /// Query frame → field frame.
@@ -466,7 +454,6 @@ pub fn writer<'a>(
     w.add_owned(GRID, parts.grid.to_vec(), o)?;
     w.add_owned(LIMITS, parts.limits.to_vec(), o)?;
     w.add(NODES, parts.nodes, o)?;
-    w.add(LEAVES, parts.leaves, o)?;
     match parts.coeffs {
         CoeffsRef::F64(c) => w.add(COEFFS, c, o)?,
         CoeffsRef::F32(c) => w.add(COEFFS, c, o)?,
@@ -487,8 +474,7 @@ mod tests {
             domain: Aabb::new([-1.0; 3], [1.0; 3]),
             grid: [1, 1, 1],
             limits: [4, 2],
-            nodes: &[LEAF_BIT],
-            leaves: &[pack_leaf(0, degree)],
+            nodes: &[pack_leaf(0, degree)],
             coeffs: CoeffsRef::F64(&coeffs),
             query_map: FrameMap::IDENTITY,
             mesh_map: FrameMap::IDENTITY,
@@ -499,21 +485,27 @@ mod tests {
             .unwrap()
     }
 
-    fn with_nodes(nodes: &[u32], leaves: &[u64], n_coeffs: usize) -> Result<()> {
+    fn with_nodes(nodes: &[u64], n_coeffs: usize) -> Result<usize> {
         let coeffs = vec![0.0f64; n_coeffs];
         let parts = HpSdfParts {
             domain: Aabb::new([-1.0; 3], [1.0; 3]),
             grid: [1, 1, 1],
             limits: [4, 3],
             nodes,
-            leaves,
             coeffs: CoeffsRef::F64(&coeffs),
             query_map: FrameMap::IDENTITY,
             mesh_map: FrameMap::IDENTITY,
         };
         let bytes = writer(&parts, &Manifest::new("hp-sdf"), SectionOptions::RAW)?.to_bytes()?;
         let c = Container::from_bytes(&bytes)?;
-        HpSdfView::new(&c).map(|_| ())
+        HpSdfView::new(&c).map(|v| v.leaf_count())
+    }
+
+    /// One root split into 8 leaves of degree 1 (4 coefficients each).
+    fn split_root() -> Vec<u64> {
+        let mut nodes = vec![1u64];
+        nodes.extend((0..8).map(|i| pack_leaf(4 * i, 1)));
+        nodes
     }
 
     #[test]
@@ -521,71 +513,83 @@ mod tests {
         let c = Container::from_bytes(&single_leaf(2)).unwrap();
         let v = HpSdfView::new(&c).unwrap();
         assert_eq!(v.coeffs().len(), 10);
-        // One root split into 8 leaves of degree 1 (4 coefficients each).
-        let mut nodes = vec![1u32];
-        nodes.extend((0..8).map(|i| LEAF_BIT | i));
-        let leaves: Vec<u64> = (0..8).map(|i| pack_leaf(4 * i, 1)).collect();
-        with_nodes(&nodes, &leaves, 32).unwrap();
+        assert_eq!(v.leaf_count(), 1);
+        assert_eq!(with_nodes(&split_root(), 32).unwrap(), 8);
     }
 
-    fn refused(nodes: &[u32], leaves: &[u64], n_coeffs: usize, why: &str) {
-        let err = with_nodes(nodes, leaves, n_coeffs).unwrap_err().to_string();
+    #[test]
+    fn layout_1_files_are_refused_by_version() {
+        let mut w = ContainerWriter::new(AssetKind::HpSdf, (1, 0), &Manifest::new("hp-sdf"));
+        w.add_owned(NODES, vec![0u32], SectionOptions::RAW).unwrap();
+        let c = Container::from_bytes(&w.to_bytes().unwrap()).unwrap();
+        let err = HpSdfView::new(&c).unwrap_err();
+        assert!(matches!(err, Error::UnsupportedKindVersion { .. }), "{err}");
+    }
+
+    fn refused(nodes: &[u64], n_coeffs: usize, why: &str) {
+        let err = with_nodes(nodes, n_coeffs).unwrap_err().to_string();
         assert!(err.contains(why), "expected `{why}`, got: {err}");
     }
 
     #[test]
     fn structural_damage_is_refused() {
-        let leaves: Vec<u64> = (0..8).map(|i| pack_leaf(4 * i, 1)).collect();
-        let mut nodes = vec![1u32];
-        nodes.extend((0..8).map(|i| LEAF_BIT | i));
+        let nodes = split_root();
         // A cycle: a child points back to the block of the root's children.
         let mut cyc = nodes.clone();
         cyc[3] = 1;
-        refused(&cyc, &leaves, 32, "reached twice");
+        refused(&cyc, 32, "reached twice");
         // A child block out of range.
         let mut far = nodes.clone();
         far[0] = 5;
-        refused(&far, &leaves, 32, "outside");
-        // A leaf named twice.
+        refused(&far, 32, "outside");
+        let mut huge = nodes.clone();
+        huge[0] = u64::MAX >> 1;
+        refused(&huge, 32, "outside");
+        // Two leaves naming the same coefficients, or offsets that skip some.
         let mut twice = nodes.clone();
-        twice[2] = LEAF_BIT;
-        refused(&twice, &leaves, 32, "named by two nodes");
-        // A leaf index out of range.
-        let mut big = nodes.clone();
-        big[2] = LEAF_BIT | 100;
-        refused(&big, &leaves, 32, "names leaf 100");
-        // Offsets that are not the prefix sums, or that overrun the coefficients.
-        let mut bad = leaves.clone();
-        bad[3] = pack_leaf(13, 1);
-        refused(&nodes, &bad, 32, "expected 12");
-        refused(&nodes, &leaves, 31, "`coeffs` has 31");
+        twice[2] = pack_leaf(0, 1);
+        refused(&twice, 32, "expected 4");
+        let mut bad = nodes.clone();
+        bad[4] = pack_leaf(13, 1);
+        refused(&bad, 32, "expected 12");
+        // Offsets that overrun the coefficients or leave some unused.
+        refused(&nodes, 31, "`coeffs` has 31");
+        refused(&nodes, 33, "`coeffs` has 33");
         // A degree above p_max (4).
-        let mut deg = leaves.clone();
-        deg[7] = pack_leaf(28, 9);
-        refused(&nodes, &deg, 28 + 220, "above p_max");
+        let mut deg = nodes.clone();
+        deg[8] = pack_leaf(28, 9);
+        refused(&deg, 28 + 220, "above p_max");
         // Depth beyond l_max (3): a chain of 4 splits, always through child 0.
-        let mut deep = vec![1u32];
-        let mut leaf = 0;
+        let mut deep = vec![1u64];
         for _level in 0..4 {
-            let first = deep.len() as u32 + 8;
-            for k in 0..8 {
-                if k == 0 {
-                    deep.push(first);
+            let first = deep.len() as u64 + 8;
+            deep.push(first);
+            deep.extend((1..8).map(|_| 0));
+        }
+        deep.extend((0..8).map(|_| 0));
+        let mut offset = 0;
+        // Depth-first order: the chain's deepest block first, then the siblings upwards.
+        let leaf_slots: Vec<usize> = {
+            let mut order = Vec::new();
+            let mut stack = vec![0usize];
+            while let Some(i) = stack.pop() {
+                if i > 0 && deep[i] == 0 {
+                    order.push(i);
                 } else {
-                    deep.push(LEAF_BIT | leaf);
-                    leaf += 1;
+                    let f = deep[i] as usize;
+                    stack.extend((f..f + 8).rev());
                 }
             }
+            order
+        };
+        for &i in &leaf_slots {
+            deep[i] = pack_leaf(offset, 1);
+            offset += 4;
         }
-        deep.extend((0..8).map(|_| {
-            leaf += 1;
-            LEAF_BIT | (leaf - 1)
-        }));
-        let many: Vec<u64> = (0..u64::from(leaf)).map(|i| pack_leaf(4 * i, 1)).collect();
-        refused(&deep, &many, 4 * leaf as usize, "beyond l_max");
+        refused(&deep, offset as usize, "beyond l_max");
         // Unreached nodes.
         let mut extra = nodes.clone();
-        extra.push(LEAF_BIT | 3);
-        refused(&extra, &leaves, 32, "not reached");
+        extra.push(pack_leaf(32, 1));
+        refused(&extra, 36, "not reached");
     }
 }

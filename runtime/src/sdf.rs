@@ -26,8 +26,8 @@ use crate::legendre::{self, MAX_DEGREE};
 /// All query methods live here; [`HpSdf`] owns its container and hands out this view.
 #[derive(Debug, Clone, Copy, Yokeable)]
 pub struct HpSdfRef<'a> {
-    nodes: &'a [u32],
-    leaves: &'a [u64],
+    nodes: &'a [u64],
+    leaf_count: usize,
     coeffs: Coeffs<'a>,
     domain: Aabb,
     grid: [u32; 3],
@@ -63,7 +63,7 @@ impl<'a> HpSdfRef<'a> {
         let e = domain.extent();
         HpSdfRef {
             nodes: view.nodes(),
-            leaves: view.leaves(),
+            leaf_count: view.leaf_count(),
             coeffs: view.coeffs(),
             domain,
             grid,
@@ -84,7 +84,7 @@ impl<'a> HpSdfRef<'a> {
 
     /// Number of leaf cells.
     pub fn leaf_count(&self) -> usize {
-        self.leaves.len()
+        self.leaf_count
     }
 
     /// Number of coefficients.
@@ -93,13 +93,13 @@ impl<'a> HpSdfRef<'a> {
     }
 
     /// The signed distance at `p` (query frame, the asset's own units).
-    #[inline]
+    #[inline(always)]
     pub fn distance(&self, p: &Point3<f64>) -> f64 {
         self.field_distance(apply(&self.query_map, p)) * self.inv_scales[0]
     }
 
     /// The signed distance and its gradient at `p` (query frame).
-    #[inline]
+    #[inline(always)]
     pub fn distance_and_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
         let (d, g) = self.field_distance_and_gradient(apply(&self.query_map, p));
         // The frame map is a uniform scale: distances scale by 1/s, gradients are unchanged.
@@ -181,6 +181,7 @@ impl<'a> HpSdfRef<'a> {
         }
         let root = cell[0] as usize
             + self.grid[0] as usize * (cell[1] as usize + self.grid[1] as usize * cell[2] as usize);
+        // A missing node (validation rules that out) reads as an empty leaf of degree 0.
         let mut node = self.nodes.get(root).copied().unwrap_or(LEAF_BIT);
         let mut scale = 2.0;
         while node & LEAF_BIT == 0 {
@@ -188,16 +189,18 @@ impl<'a> HpSdfRef<'a> {
             let mut child = node;
             for (a, ua) in u.iter_mut().enumerate() {
                 let t = 2.0 * *ua;
-                let upper = u32::from(t >= 1.0);
+                let upper = u64::from(t >= 1.0);
                 child += upper << a;
-                *ua = t - f64::from(upper);
+                *ua = t - upper as f64;
             }
             scale *= 2.0;
-            // Validation guarantees the child exists; a missing one ends the descent.
-            node = self.nodes.get(child as usize).copied().unwrap_or(LEAF_BIT);
+            node = usize::try_from(child)
+                .ok()
+                .and_then(|c| self.nodes.get(c).copied())
+                .unwrap_or(LEAF_BIT);
         }
-        let leaf = (node & !LEAF_BIT) as usize;
-        let (offset, degree) = unpack_leaf(self.leaves.get(leaf).copied().unwrap_or(0));
+        // The leaf record is in the node: no further memory access before the coefficients.
+        let (offset, degree) = unpack_leaf(node);
         Located {
             offset: offset as usize,
             degree: (degree.min(self.max_degree) as usize).min(MAX_DEGREE),
@@ -211,7 +214,7 @@ impl<'a> HpSdfRef<'a> {
     }
 
     /// The field value at a point inside the domain (field frame).
-    #[inline]
+    #[inline(always)]
     fn inside_value(&self, q: [f64; 3]) -> f64 {
         let l = self.locate(q);
         match self.coeffs {
@@ -220,7 +223,7 @@ impl<'a> HpSdfRef<'a> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn inside_value_and_gradient(&self, q: [f64; 3]) -> (f64, [f64; 3]) {
         let l = self.locate(q);
         let (f, g) = match self.coeffs {
@@ -236,23 +239,29 @@ impl<'a> HpSdfRef<'a> {
     }
 
     /// The signed distance at a field-frame point, with the continuous extension outside.
-    #[inline]
+    #[inline(always)]
     pub fn field_distance(&self, x: [f64; 3]) -> f64 {
-        if self.contains(x) {
-            return self.inside_value(x);
-        }
-        let (q, _, out2) = self.clamp(x);
-        self.inside_value(q) + out2.sqrt()
+        // One evaluation site (not one per branch), so that the whole query inlines into the
+        // caller's loop: an out-of-line query costs up to 1.8× as much there (cache misses of
+        // consecutive queries stop overlapping).
+        let (q, outside) = if self.contains(x) {
+            (x, 0.0)
+        } else {
+            let (q, _, out2) = self.clamp(x);
+            (q, out2.sqrt())
+        };
+        self.inside_value(q) + outside
     }
 
     /// The signed distance and gradient at a field-frame point.
-    #[inline]
+    #[inline(always)]
     pub fn field_distance_and_gradient(&self, x: [f64; 3]) -> (f64, [f64; 3]) {
-        if self.contains(x) {
-            return self.inside_value_and_gradient(x);
-        }
-        let (q, off, out2) = self.clamp(x);
-        let outside = out2.sqrt();
+        let (q, off, outside) = if self.contains(x) {
+            (x, [0.0; 3], 0.0)
+        } else {
+            let (q, off, out2) = self.clamp(x);
+            (q, off, out2.sqrt())
+        };
         let (f, mut g) = self.inside_value_and_gradient(q);
         if outside > 0.0 {
             for a in 0..3 {
@@ -312,7 +321,7 @@ impl HpSdf {
     }
 
     /// The query view (cheap: a reference).
-    #[inline]
+    #[inline(always)]
     pub fn get(&self) -> &HpSdfRef<'_> {
         self.field.get()
     }
@@ -323,13 +332,13 @@ impl HpSdf {
     }
 
     /// See [`HpSdfRef::distance`].
-    #[inline]
+    #[inline(always)]
     pub fn distance(&self, p: &Point3<f64>) -> f64 {
         self.get().distance(p)
     }
 
     /// See [`HpSdfRef::distance_and_gradient`].
-    #[inline]
+    #[inline(always)]
     pub fn distance_and_gradient(&self, p: &Point3<f64>) -> (f64, Vector3<f64>) {
         self.get().distance_and_gradient(p)
     }

@@ -309,10 +309,10 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         Precision::F32 => 4,
     };
     manifest.stats = object(json!({
-        "leaves": f.leaves.len(),
+        "leaves": f.leaf_count(),
         "nodes": f.nodes.len(),
         "coefficients": f.coeffs.len(),
-        "field_bytes": f.coeffs.len() * coeff_bytes + f.leaves.len() * 8 + f.nodes.len() * 4,
+        "field_bytes": f.coeffs.len() * coeff_bytes + f.nodes.len() * 8,
         "estimated_error": s.estimated_error,
         "estimated_error_unweighted": s.unweighted_error,
         "estimated_rms": (s.unweighted_error / f.domain.extent().iter().product::<f64>()).sqrt(),
@@ -360,7 +360,7 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         args.mesh.display(),
         args.output.display(),
         HumanBytes(written),
-        f.leaves.len(),
+        f.leaf_count(),
         degree_range(&s.degree_histogram),
         f.coeffs.len(),
         baked.seconds
