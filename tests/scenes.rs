@@ -160,8 +160,11 @@ fn hollow_spheres_roll_down_the_slope_with_their_fluid_inside() {
         .iter()
         .map(|b| b.translation[0])
         .collect();
-    // Cells of r/2 as shipped: with cells of r the thin shells' fields are too coarse.
-    let sim = run_scene("hollow_spheres_friction.json", 1.0, cache.path(), false);
+    // Cells of r, like the other scene tests. (Until the contacts knew the walls' thickness,
+    // this blew up at t = 0.46 s: at cells of r the map's kept cells reach past a shell's
+    // outer surface, where Φ ≈ −wall, and a neighbouring sphere's contact points there read as
+    // 0.12 m deep inside it; the two spheres flew apart at 2.6 m/s.)
+    let sim = run_scene("hollow_spheres_friction.json", 1.0, cache.path(), true);
     for (k, x0) in start.iter().enumerate() {
         let body = sim.solver.body_of(k + 1).expect("a sphere");
         println!(

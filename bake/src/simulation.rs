@@ -239,6 +239,10 @@ impl Simulation {
             {
                 let (phi, bounds) = fluid_phi.as_ref().ok_or_else(needs_geometry)?;
                 let wall = Motion::wall_thickness(*wall, rp);
+                if invert {
+                    // Contacts from outside must meet the wall's outer surface (Φ = −wall).
+                    b.wall = Some(wall);
+                }
                 let mass = match (spec.geometry.shape(), invert) {
                     (Some(Shape::Sphere { radius }), false) => {
                         MassProperties::sphere(radius + thickness, *density)

@@ -231,6 +231,11 @@ pub struct Boundary {
     pub friction: f64,
     /// The rigid body that moves this boundary ([`Dfsph::attach_body`]), if any.
     pub body: Option<BodyId>,
+    /// For a hollow body (an inverted map, fluid inside): the thickness `w` of its wall. Its
+    /// solid is then only `−w < Φ < 0`; beyond the wall (`Φ ≤ −w`) lies the outside, which
+    /// contacts with other bodies must not take for a deep penetration. `None`: the solid is
+    /// all of `Φ < 0`.
+    pub wall: Option<f64>,
 }
 
 impl Boundary {
@@ -254,6 +259,7 @@ impl Boundary {
             angular_velocity: Vector3::zeros(),
             friction: 0.0,
             body: None,
+            wall: None,
         }
     }
 
@@ -964,17 +970,19 @@ impl Dfsph {
                         bo.map
                             .get()
                             .sample_rigid(&Point3::from(x), &bo.rotation, &bo.translation);
-                    let norm = s.grad_phi.norm();
-                    if !s.in_band || s.phi >= 0.0 || norm.is_nan() || norm <= 1e-12 {
+                    if !s.in_band {
                         continue;
                     }
+                    let Some((n, depth)) = solid_contact(s.phi, &s.grad_phi, bo.wall) else {
+                        continue;
+                    };
                     contacts.push(Contact {
                         body: ida.0 as usize,
                         other: bo.body.map(|id| id.0 as usize),
                         other_boundary: o,
                         x,
-                        n: s.grad_phi / norm,
-                        depth: -s.phi / norm,
+                        n,
+                        depth,
                         total: 0.0,
                     });
                 }
@@ -1477,6 +1485,23 @@ fn clamp_length(d: Vector3<f64>, reach: f64) -> Vector3<f64> {
     }
 }
 
+/// The contact of a point at fluid-side distance `phi` (gradient `grad`) with a boundary's
+/// solid: the unit normal out of the solid and the depth, or `None` outside it. A hollow
+/// body's solid is its wall `−w < Φ < 0` only: a point beyond the wall (`Φ ≤ −w`) is outside,
+/// and one inside the wall leaves through the nearer of its two surfaces.
+fn solid_contact(phi: f64, grad: &Vector3<f64>, wall: Option<f64>) -> Option<(Vector3<f64>, f64)> {
+    let norm = grad.norm();
+    // Also refuses NaN: every comparison with NaN is false.
+    if !(phi < 0.0 && norm > 1e-12 && norm.is_finite()) {
+        return None;
+    }
+    match wall {
+        Some(w) if phi <= -w => None,
+        Some(w) if phi + w < -phi => Some((-grad / norm, (phi + w) / norm)),
+        _ => Some((grad / norm, -phi / norm)),
+    }
+}
+
 /// Where [`pair_pass`] writes: per pair `m ∇W_ij` and `W_ij`, per particle ρ and α.
 struct PairOutput<'a> {
     grads: &'a mut Vec<[f32; 3]>,
@@ -1539,4 +1564,31 @@ fn pair_pass<K: Kernel>(
                 *alpha_i = rho / denom.max(1e-6);
             }
         });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn contacts_with_a_hollow_wall_leave_through_the_nearer_side() {
+        let g = Vector3::new(0.0, 2.0, 0.0);
+        // A solid body: every Φ < 0 is inside, leaving along ∇Φ.
+        let (n, d) = solid_contact(-0.3, &g, None).unwrap();
+        assert_eq!((n, d), (Vector3::new(0.0, 1.0, 0.0), 0.15));
+        assert!(solid_contact(0.1, &g, None).is_none());
+        assert!(solid_contact(f64::NAN, &g, None).is_none());
+        assert!(solid_contact(-0.1, &Vector3::zeros(), None).is_none());
+        // A wall of 0.12: near its inner surface the point leaves into the cavity (along ∇Φ),
+        // near its outer surface it leaves outwards (against ∇Φ), beyond it there is no contact.
+        let w = Some(0.12);
+        let (n, d) = solid_contact(-0.02, &g, w).unwrap();
+        assert_eq!(n, Vector3::new(0.0, 1.0, 0.0));
+        assert!((d - 0.01).abs() < 1e-15);
+        let (n, d) = solid_contact(-0.10, &g, w).unwrap();
+        assert_eq!(n, Vector3::new(0.0, -1.0, 0.0));
+        assert!((d - 0.01).abs() < 1e-15);
+        assert!(solid_contact(-0.12, &g, w).is_none());
+        assert!(solid_contact(-0.13, &g, w).is_none());
+    }
 }
