@@ -327,3 +327,39 @@ fn coupled_runs_are_identical_for_one_and_two_threads() {
     assert!(one.2.norm() > 0.0, "the body moved");
     assert_eq!(one, two);
 }
+
+/// Water wheels with paddles of 0.03 m (the shipped 0.06 m halved; r = 0.08 m, map cells
+/// 0.04 m): with the thesis' advected boundary prediction the hinged wheels blow up at
+/// t = 0.21 s (one particle near a paddle tip is corrected towards 280 m/s: the prediction
+/// re-samples the map where the step would carry the particle, the correction is linear in
+/// ∇ρ_B at the particle). The first-order prediction, consistent with the correction, keeps
+/// the scene stable (`seam run` with `"boundary_prediction": "linear"`: 3 s, kinetic energy at
+/// most 250 J).
+#[test]
+fn thin_paddles_stay_stable_with_the_linear_boundary_prediction() {
+    let dir = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    let mut scene = Scene::load(dir.join("water_wheels.json")).expect("scene");
+    let mut wheels = 0;
+    for b in &mut scene.boundaries {
+        if let seam_bake::scene::Geometry::PaddleWheel { thickness, .. } = &mut b.geometry {
+            *thickness = 0.03;
+            wheels += 1;
+        }
+    }
+    assert_eq!(wheels, 3);
+    scene.solver.boundary_prediction = seam_bake::scene::BoundaryPredictionSpec::Linear;
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = Simulation::new(&scene, &dir, cache.path(), &mut |_, _| {}).expect("prepare");
+    let mut peak = 0.0f64;
+    while sim.solver.time() < 0.5 {
+        let s = sim.step();
+        peak = peak.max(s.kinetic_energy);
+        assert!(
+            s.kinetic_energy.is_finite() && s.kinetic_energy < 500.0,
+            "t = {}: {s:?}",
+            sim.solver.time()
+        );
+        assert!(s.min_boundary_distance > 0.0, "t = {}", sim.solver.time());
+    }
+    println!("thin paddles, linear prediction: peak kinetic energy {peak:.1} J to 0.5 s");
+}

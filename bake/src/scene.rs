@@ -23,7 +23,7 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Unit, UnitQuaternion, Vector3};
-use seam_runtime::dfsph::{DfsphParams, Particles};
+use seam_runtime::dfsph::{BoundaryPrediction, DfsphParams, Particles};
 use serde::{Deserialize, Serialize};
 
 use crate::shapes::Shape;
@@ -157,6 +157,22 @@ pub struct SolverSpec {
     /// (docs/results/sph.md measures both).
     #[serde(default)]
     pub kernel_tables: bool,
+    /// How the density solver predicts ρ_B at `t + Δt`: `"advected"` (the map re-sampled at
+    /// the advected position, the thesis' choice) or `"linear"` (first order; stable where
+    /// particles cross features thinner than r within a step).
+    #[serde(default)]
+    pub boundary_prediction: BoundaryPredictionSpec,
+}
+
+/// `"solver.boundary_prediction"`: see [`seam_runtime::dfsph::BoundaryPrediction`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundaryPredictionSpec {
+    /// Re-sample the maps at the advected position (thesis Sect. 7.4).
+    #[default]
+    Advected,
+    /// First-order Taylor prediction.
+    Linear,
 }
 
 fn default_contact_friction() -> f64 {
@@ -821,6 +837,10 @@ impl Scene {
             surface_tension: s.surface_tension,
             contact_friction: s.contact_friction,
             kernel_tables: s.kernel_tables,
+            boundary_prediction: match s.boundary_prediction {
+                BoundaryPredictionSpec::Advected => BoundaryPrediction::Advected,
+                BoundaryPredictionSpec::Linear => BoundaryPrediction::Linear,
+            },
         }
     }
 

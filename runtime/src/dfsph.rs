@@ -322,6 +322,29 @@ pub struct DfsphParams {
     /// g) instead of directly. The solver evaluates the kernel once per pair and step and keeps
     /// the values for every solver iteration, so the choice only changes that one pass.
     pub kernel_tables: bool,
+    /// How the constant-density solver predicts the boundary density at `t + Δt`.
+    pub boundary_prediction: BoundaryPrediction,
+}
+
+/// How the constant-density solver predicts a particle's boundary density ρ_B at `t + Δt`
+/// (thesis Sect. 7.4, "Density Advection").
+///
+/// ```
+/// use seam_runtime::dfsph::{BoundaryPrediction, DfsphParams};
+/// assert_eq!(DfsphParams::default().boundary_prediction, BoundaryPrediction::Advected);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BoundaryPrediction {
+    /// The map re-sampled at the advected position, moving boundaries advanced to `t + Δt`:
+    /// exact, the thesis' choice. The solver's correction is still linear (∇ρ_B at the
+    /// particle), so a particle that a step would carry into a feature thinner than its
+    /// reach can get a correction far larger than needed (measured: water wheels with 0.03 m
+    /// paddles at r = 0.08 m, one particle shot off at 280 m/s).
+    #[default]
+    Advected,
+    /// The first-order Taylor prediction `ρ_B + Δt (v_i·∇ρ_B − ∇ρ_B·v_B)` at the particle's
+    /// position: consistent with the linear correction, and stable on those paddles.
+    Linear,
 }
 
 impl Default for DfsphParams {
@@ -342,6 +365,7 @@ impl Default for DfsphParams {
             surface_tension: 0.0,
             contact_friction: 0.3,
             kernel_tables: false,
+            boundary_prediction: BoundaryPrediction::Advected,
         }
     }
 }
@@ -1242,6 +1266,7 @@ impl Dfsph {
         let warm = std::mem::take(&mut self.particles.kappa);
         let mut w = self.begin_solve(&warm, 0.5 * (self.last_dt / dt).powi(2), dt);
         let poses: Vec<_> = self.boundaries.iter().map(|b| b.pose_after(dt)).collect();
+        let linear = p.boundary_prediction == BoundaryPrediction::Linear;
         let mut iter = 0;
         loop {
             self.fluid_density_rate(&w.v, &mut w.rate);
@@ -1254,13 +1279,19 @@ impl Dfsph {
                 let a = &at[i];
                 // Maps are re-sampled at the advected position (boundaries advanced too);
                 // sampled boundaries are extrapolated to first order.
-                let mut rho_b = a.sampled_rho + dt * (v[i].dot(&a.sampled_grad) - a.sampled_rate);
-                for (b, (rot, trans)) in boundaries.iter().zip(poses) {
-                    if b.sampled.is_none() {
-                        let local = rot.inverse_transform_vector(&(xp - trans));
-                        rho_b += b.map.get().density(&Point3::from(local));
+                let rho_b = if linear {
+                    a.rho + dt * (v[i].dot(&a.grad) - a.rate)
+                } else {
+                    let mut rho_b =
+                        a.sampled_rho + dt * (v[i].dot(&a.sampled_grad) - a.sampled_rate);
+                    for (b, (rot, trans)) in boundaries.iter().zip(poses) {
+                        if b.sampled.is_none() {
+                            let local = rot.inverse_transform_vector(&(xp - trans));
+                            rho_b += b.map.get().density(&Point3::from(local));
+                        }
                     }
-                }
+                    rho_b
+                };
                 *r = ((rho_f + dt * *r + rho_b) / rho0 - 1.0).max(0.0);
             });
             let avg = w.rate.iter().sum::<f64>() / n as f64;
