@@ -240,7 +240,10 @@ impl Simulation {
                 let (phi, bounds) = fluid_phi.as_ref().ok_or_else(needs_geometry)?;
                 let wall = Motion::wall_thickness(*wall, rp);
                 if invert {
-                    // Contacts from outside must meet the wall's outer surface (Φ = −wall).
+                    // Contacts from outside meet the wall's outer surface (Φ = −wall), where the
+                    // map has cells there: it keeps cells down to Φ ≈ −r − one cell diagonal,
+                    // so with the default wall of 2r and cells of r/2 a body is seen about
+                    // 0.13 r inside the wall (docs/scenes.md).
                     b.wall = Some(wall);
                 }
                 let mass = match (spec.geometry.shape(), invert) {

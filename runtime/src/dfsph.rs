@@ -344,6 +344,8 @@ pub enum BoundaryPrediction {
     Advected,
     /// The first-order Taylor prediction `ρ_B + Δt (v_i·∇ρ_B − ∇ρ_B·v_B)` at the particle's
     /// position: consistent with the linear correction, and stable on those paddles.
+    /// (Particle-sampled boundaries are always predicted this way, so with boundary
+    /// particles the two choices are the same.)
     Linear,
 }
 
@@ -966,7 +968,8 @@ impl Dfsph {
     }
 
     /// Velocity impulses at the contact points of every body (its [`RigidBody::contact_points`])
-    /// that lie inside another boundary (Φ < 0 there): the normal velocity is raised to push
+    /// that lie inside another boundary's solid (Φ < 0 there, or within the wall of a hollow
+    /// body: [`Boundary::wall`]; only where its map has cells): the normal velocity is raised to push
     /// the point out by a fifth of the depth per step, with Coulomb friction
     /// ([`DfsphParams::contact_friction`]); a few sequential passes.
     fn resolve_contacts(&mut self, dt: f64) {
@@ -1277,8 +1280,9 @@ impl Dfsph {
                 let rho_f = dens[i] - at[i].rho;
                 let xp = x[i] + v[i] * dt;
                 let a = &at[i];
-                // Maps are re-sampled at the advected position (boundaries advanced too);
-                // sampled boundaries are extrapolated to first order.
+                // Advected: maps are re-sampled at the advected position (boundaries advanced
+                // too), sampled boundaries extrapolated to first order. Linear: every boundary
+                // extrapolated to first order.
                 let rho_b = if linear {
                     a.rho + dt * (v[i].dot(&a.grad) - a.rate)
                 } else {
