@@ -259,6 +259,26 @@ pub struct HpStats {
     pub history: Vec<HistoryPoint>,
 }
 
+impl HpStats {
+    /// The lowest and highest degree any leaf has (`None` without leaves).
+    ///
+    /// ```
+    /// use seam_bake::hp_fit::{HpOptions, build};
+    /// use seam_formats::Aabb;
+    ///
+    /// // A plane is linear: the initial degree-2 fit is exact, nothing is refined.
+    /// let plane = |p: [f64; 3]| p[2];
+    /// let o = HpOptions { base_grid: [2, 2, 2], ..HpOptions::default() };
+    /// let field = build(&plane, Aabb::new([-1.0; 3], [1.0; 3]), &o, &mut |_| {}).unwrap();
+    /// assert_eq!(field.stats.degree_span(), Some((2, 2)));
+    /// ```
+    pub fn degree_span(&self) -> Option<(usize, usize)> {
+        let mut used = (0..self.degree_histogram.len()).filter(|&d| self.degree_histogram[d].0 > 0);
+        let lo = used.next()?;
+        Some((lo, used.next_back().unwrap_or(lo)))
+    }
+}
+
 /// A constructed field in the layout of the `hp-sdf` asset (see `seam_formats::hp_sdf`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HpField {

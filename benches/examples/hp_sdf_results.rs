@@ -90,6 +90,17 @@ fn normalized(dir: &Path, name: &str) -> Res<Normalized> {
     })
 }
 
+impl Normalized {
+    /// The field of `o` over the mesh, its bake time (s), and its container in `precision`.
+    fn bake(&self, o: &HpOptions, precision: Precision) -> Res<(HpField, f64, Container)> {
+        let t = Instant::now();
+        let f = hp_fit::build(&self.distance, self.domain, o, &mut |_| {})?;
+        let secs = t.elapsed().as_secs_f64();
+        let c = container(&f, precision)?;
+        Ok((f, secs, c))
+    }
+}
+
 fn volume(d: &Aabb) -> f64 {
     d.extent().iter().product()
 }
@@ -249,10 +260,7 @@ fn quadrature(meshes: &Path) -> Res {
             quadrature: rule,
             ..rms_options(1e-3, &m.domain)
         };
-        let t = Instant::now();
-        let f = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
-        let secs = t.elapsed().as_secs_f64();
-        let c = container(&f, Precision::F64)?;
+        let (f, secs, c) = m.bake(&o, Precision::F64)?;
         let sdf = HpSdfRef::new(&c)?;
         let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 200_000);
         let name = match rule {
@@ -347,9 +355,8 @@ fn dense(meshes: &Path) -> Res {
             truncation,
             ..rms_options(target, &m.domain)
         };
-        let f = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
+        let (f, _, c) = m.bake(&o, Precision::F32)?;
         let bytes = field_bytes(&f, Precision::F32);
-        let c = container(&f, Precision::F32)?;
         let sdf = HpSdfRef::new(&c)?;
         let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 200_000);
         let (v, _) = query_times(&sdf, &m.domain);
@@ -455,28 +462,16 @@ fn truncation(meshes: &Path) -> Res {
         }))
         .collect();
     for (name, o, f) in rows {
-        let t = Instant::now();
-        let field = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
-        let secs = t.elapsed().as_secs_f64();
-        let c = container(&field, Precision::F64)?;
+        let (field, secs, c) = m.bake(&o, Precision::F64)?;
         let sdf = HpSdfRef::new(&c)?;
         let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 200_000);
         let (qv, qg) = query_times(&sdf, &m.domain);
-        let degrees = field
-            .stats
-            .degree_histogram
-            .iter()
-            .enumerate()
-            .filter(|(_, h)| h.0 > 0)
-            .map(|(d, _)| d)
-            .collect::<Vec<_>>();
         println!(
-            "| {name} | {f} | {secs:.1} | {} | {} | {} | {}–{} | {:.3e} | {rms:.3e} | {max:.3e} | {qv:.0} | {qg:.0} |",
+            "| {name} | {f} | {secs:.1} | {} | {} | {} | {} | {:.3e} | {rms:.3e} | {max:.3e} | {qv:.0} | {qg:.0} |",
             field.leaf_count(),
             field.coeffs.len(),
             field_bytes(&field, Precision::F64),
-            degrees.first().copied().unwrap_or(0),
-            degrees.last().copied().unwrap_or(0),
+            degrees(&field),
             (field.stats.unweighted_error / v).sqrt(),
         );
     }
@@ -499,8 +494,7 @@ fn alpha(meshes: &Path) -> Res {
                 alpha: a,
                 ..rms_options(target, &m.domain)
             };
-            let f = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
-            let c = container(&f, Precision::F64)?;
+            let (f, _, c) = m.bake(&o, Precision::F64)?;
             let sdf = HpSdfRef::new(&c)?;
             let (rms, _) = true_error(&sdf, &m.distance, &m.domain, 200_000);
             let (v, _) = query_times(&sdf, &m.domain);
@@ -517,17 +511,9 @@ fn alpha(meshes: &Path) -> Res {
 }
 
 fn degrees(f: &HpField) -> String {
-    let used: Vec<usize> = f
-        .stats
-        .degree_histogram
-        .iter()
-        .enumerate()
-        .filter(|(_, h)| h.0 > 0)
-        .map(|(d, _)| d)
-        .collect();
-    match (used.first(), used.last()) {
-        (Some(a), Some(b)) => format!("{a}–{b}"),
-        _ => "-".into(),
+    match f.stats.degree_span() {
+        Some((a, b)) => format!("{a}–{b}"),
+        None => "-".into(),
     }
 }
 
@@ -672,10 +658,7 @@ fn table52(meshes: &Path) -> Res {
             tolerance: tau,
             ..HpOptions::default()
         };
-        let t = Instant::now();
-        let f = hp_fit::build(&m.distance, m.domain, &o, &mut |_| {})?;
-        let secs = t.elapsed().as_secs_f64();
-        let c = container(&f, Precision::F64)?;
+        let (f, secs, c) = m.bake(&o, Precision::F64)?;
         let sdf = HpSdfRef::new(&c)?;
         let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 500_000);
         let (v, g) = query_times(&sdf, &m.domain);

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::ValueEnum;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use seam_bake::distance::SignMode;
-use seam_bake::hp_fit::{HpOptions, Nearness, Progress, QuadratureRule, StopMeasure};
+use seam_bake::hp_fit::{HpOptions, HpStats, Nearness, Progress, QuadratureRule, StopMeasure};
 use seam_bake::mesh::TriangleMesh;
 use seam_bake::sdf_bake::{self, Precision, SdfBakeError, SdfBakeOptions};
 use seam_formats::{Manifest, Source};
@@ -361,7 +361,7 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         args.output.display(),
         HumanBytes(written),
         f.leaf_count(),
-        degree_range(&s.degree_histogram),
+        degree_range(s),
         f.coeffs.len(),
         baked.seconds
     );
@@ -388,17 +388,11 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
     Ok(())
 }
 
-fn degree_range(h: &[(u64, f64)]) -> String {
-    let used: Vec<usize> = h
-        .iter()
-        .enumerate()
-        .filter(|(_, c)| c.0 > 0)
-        .map(|(d, _)| d)
-        .collect();
-    match (used.first(), used.last()) {
-        (Some(a), Some(b)) if a != b => format!("{a}–{b}"),
-        (Some(a), _) => a.to_string(),
-        _ => "-".into(),
+fn degree_range(s: &HpStats) -> String {
+    match s.degree_span() {
+        Some((a, b)) if a != b => format!("{a}–{b}"),
+        Some((a, _)) => a.to_string(),
+        None => "-".into(),
     }
 }
 
