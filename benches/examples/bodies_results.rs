@@ -204,10 +204,10 @@ fn floating() -> Res {
     // The map's buffer: the fluid sees the ball as a sphere of R + r/2 (docs/results/bodies.md).
     let effective = radius + 2.0 * scene.solver.particle_radius;
     println!(
-        "| ball density | centre height (m) | immersion of the R + r/2 sphere (m) | Archimedes for it (m) |"
+        "| ball density | centre height (m) | immersion of the R + r/2 sphere (m) | Archimedes for it (m) | gap below the ball (m) | gap above the floor (m) |"
     );
-    println!("|---|---|---|---|");
-    let mut window = (0.0, 0.0, 0usize);
+    println!("|---|---|---|---|---|---|");
+    let mut window = Window::default();
     let mut period = 0;
     let densities = [100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0];
     while sim.solver.time() < scene.output.until {
@@ -215,20 +215,59 @@ fn floating() -> Res {
         let t = sim.solver.time();
         let p = (t / 3.0).floor() as usize;
         if p != period {
-            report(densities[period.min(5)], window, radius, effective);
-            window = (0.0, 0.0, 0);
+            report(densities[period.min(5)], &window, radius, effective);
+            window = Window::default();
             period = p;
         }
         if t - 3.0 * p as f64 > 2.0 {
             let ball = sim.solver.bodies[0].position;
             let surface = free_surface(&sim, &ball, effective);
-            window.0 += ball.y;
-            window.1 += surface - (ball.y - effective);
-            window.2 += 1;
+            window.height += ball.y;
+            window.immersion += surface - (ball.y - effective);
+            let (below, floor) = gaps(&sim, &ball, radius);
+            window.gap_below += below;
+            window.gap_floor += floor;
+            window.samples += 1;
         }
     }
-    report(densities[period.min(5)], window, radius, effective);
+    report(densities[period.min(5)], &window, radius, effective);
     Ok(())
+}
+
+/// Sums over the last second of one density period.
+#[derive(Default)]
+struct Window {
+    height: f64,
+    immersion: f64,
+    gap_below: f64,
+    gap_floor: f64,
+    samples: usize,
+}
+
+/// Distance between a boundary's surface and the fluid's nearest particle centres: the mean of
+/// the 20 nearest centres below the ball's centre, and of the bottom layer (within r_p of the
+/// lowest centre) away from the ball. The map's buffer keeps particles farther out where the
+/// pressure is low, so the two differ.
+fn gaps(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> (f64, f64) {
+    let x = &sim.solver.particles.x;
+    let mut below: Vec<f64> = x
+        .iter()
+        .filter(|x| x.y < ball.y - 0.05)
+        .map(|x| (x - ball).norm() - radius)
+        .collect();
+    below.sort_by(f64::total_cmp);
+    let k = below.len().min(20);
+    let below = below[..k].iter().sum::<f64>() / k.max(1) as f64;
+    let far: Vec<f64> = x
+        .iter()
+        .filter(|x| (x.x - ball.x).hypot(x.z - ball.z) > radius + 0.1)
+        .map(|x| x.y)
+        .collect();
+    let lowest = far.iter().copied().fold(f64::INFINITY, f64::min);
+    let rp = sim.solver.params.particle_radius;
+    let layer: Vec<f64> = far.iter().copied().filter(|&y| y < lowest + rp).collect();
+    let floor = layer.iter().sum::<f64>() / layer.len().max(1) as f64;
+    (below, floor)
 }
 
 fn free_surface(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
@@ -245,8 +284,8 @@ fn free_surface(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
     layer.iter().sum::<f64>() / layer.len().max(1) as f64 + 0.02
 }
 
-fn report(density: f64, w: (f64, f64, usize), ball: f64, radius: f64) {
-    if w.2 == 0 {
+fn report(density: f64, w: &Window, ball: f64, radius: f64) {
+    if w.samples == 0 {
         return;
     }
     let s = density / 1000.0 * (ball / radius).powi(3);
@@ -264,11 +303,13 @@ fn report(density: f64, w: (f64, f64, usize), ball: f64, radius: f64) {
     } else {
         "sinks".into()
     };
-    let n = w.2 as f64;
+    let n = w.samples as f64;
     println!(
-        "| {density} | {:.4} | {:.4} | {expected} |",
-        w.0 / n,
-        w.1 / n
+        "| {density} | {:.4} | {:.4} | {expected} | {:.4} | {:.4} |",
+        w.height / n,
+        w.immersion / n,
+        w.gap_below / n,
+        w.gap_floor / n
     );
 }
 
