@@ -5,7 +5,7 @@
 //! ```
 //!
 //! EXPERIMENT is one of `convergence`, `table52`, `table51`, `quadrature`, `precision`,
-//! `continuity`, `dense`, `truncation`, `alpha` or `all`; MESH_DIR defaults to `../shared/assets/meshes`.
+//! `continuity`, `dense`, `truncation`, `alpha`, `breakdown` (not in `all`) or `all`; MESH_DIR defaults to `../shared/assets/meshes`.
 //! Markdown goes to standard output, plots to `docs/results/*.png`.
 
 use std::path::{Path, PathBuf};
@@ -55,6 +55,9 @@ fn main() -> Res {
     }
     if all || what == "truncation" {
         truncation(&meshes)?;
+    }
+    if what == "breakdown" {
+        breakdown(&meshes)?;
     }
     if all || what == "alpha" {
         alpha(&meshes)?;
@@ -699,6 +702,85 @@ fn table52(meshes: &Path) -> Res {
             "\n{name}: exact BVH query {exact:.0} ns per point (single thread) → hp-SDF value query is {:.0}× faster.\n",
             exact / v
         );
+    }
+    Ok(())
+}
+
+/// Where the true error of an RMS-targeted bunny field sits: the share of the squared error
+/// carried by the worst points, by points near the medial axis or creases (the exact
+/// distance's second difference over ±0.01 along some axis, divided by 0.01, above 0.2:
+/// within about 0.01 of a kink), and by distance to the surface. The target is
+/// `BREAKDOWN_RMS` (default 2e-4), truncation 0.7, f32, as in the dense-grid comparison.
+fn breakdown(meshes: &Path) -> Res {
+    use rayon::prelude::*;
+    let m = normalized(meshes, "bunny.obj")?;
+    let target: f64 = std::env::var("BREAKDOWN_RMS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2e-4);
+    let o = HpOptions {
+        truncation: 0.7,
+        ..rms_options(target, &m.domain)
+    };
+    let (f, _, c) = m.bake(&o, Precision::F32)?;
+    let sdf = HpSdfRef::new(&c)?;
+    let pts = uniform_points(&m.domain, 200_000, 0xabcdef);
+    let h = 0.01;
+    // (squared error, exact distance, kink indicator) per point.
+    let rows: Vec<(f64, f64, f64)> = pts
+        .par_iter()
+        .map(|p| {
+            let d = m.distance.distance(*p);
+            let e = sdf.field_distance(*p) - d;
+            let mut k = 0.0f64;
+            for a in 0..3 {
+                let (mut q1, mut q2) = (*p, *p);
+                q1[a] += h;
+                q2[a] -= h;
+                k = k.max((m.distance.distance(q1) + m.distance.distance(q2) - 2.0 * d).abs() / h);
+            }
+            (e * e, d, k)
+        })
+        .collect();
+    let total: f64 = rows.iter().map(|r| r.0).sum();
+    let n = rows.len() as f64;
+    println!(
+        "\n## Where the error sits (RMS target {target:.0e}, truncation 0.7, f32)\n\nbunny.obj, {} leaves, {} bytes, true RMS {:.3e} on {} uniform points.\n",
+        f.leaf_count(),
+        field_bytes(&f, Precision::F32),
+        (total / n).sqrt(),
+        rows.len()
+    );
+    let mut es: Vec<f64> = rows.iter().map(|r| r.0).collect();
+    es.sort_by(|a, b| b.total_cmp(a));
+    println!("| worst points | share of the squared error |\n|---:|---:|");
+    for frac in [0.001, 0.01, 0.1, 0.5] {
+        let k = (frac * n) as usize;
+        println!(
+            "| {} % | {:.1} % |",
+            frac * 100.0,
+            es[..k].iter().sum::<f64>() / total * 100.0
+        );
+    }
+    let share = |keep: &dyn Fn(&(f64, f64, f64)) -> bool| {
+        let sel: Vec<&(f64, f64, f64)> = rows.iter().filter(|r| keep(r)).collect();
+        let se: f64 = sel.iter().map(|r| r.0).sum();
+        (
+            sel.len() as f64 / n * 100.0,
+            se / total * 100.0,
+            (se / sel.len().max(1) as f64).sqrt(),
+        )
+    };
+    println!(
+        "\n| points | share of points | share of the squared error | RMS there |\n|---|---:|---:|---:|"
+    );
+    let (a, b, r) = share(&|r| r.2 < 0.2);
+    println!("| smooth within ±0.01 (indicator < 0.2) | {a:.1} % | {b:.1} % | {r:.2e} |");
+    let (a, b, r) = share(&|r| r.2 >= 0.2);
+    println!("| within about 0.01 of a kink | {a:.1} % | {b:.1} % | {r:.2e} |");
+    for (lo, hi) in [(0.0, 0.02), (0.02, 0.1), (0.1, 0.3), (0.3, 10.0)] {
+        let (a, b, r) = share(&|r| r.1.abs() >= lo && r.1.abs() < hi);
+        println!("| {lo} ≤ abs(d) < {hi} | {a:.1} % | {b:.1} % | {r:.2e} |");
     }
     Ok(())
 }
