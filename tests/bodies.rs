@@ -363,3 +363,44 @@ fn thin_paddles_stay_stable_with_the_linear_boundary_prediction() {
     }
     println!("thin paddles, linear prediction: peak kinetic energy {peak:.1} J to 0.5 s");
 }
+
+#[test]
+fn a_density_schedule_changes_its_own_body_only() {
+    // Two free balls; only the second has a schedule. The schedules were once numbered in
+    // schedule order instead of body order, so this one changed the first ball's mass.
+    let json = r#"{
+        "solver": { "particle_radius": 0.025, "gravity": [0, 0, 0] },
+        "fluid": [ { "min": [-0.32, -0.05, -0.05], "max": [-0.22, 0.05, 0.05] } ],
+        "boundaries": [
+            { "geometry": { "sphere": { "radius": 0.05 } }, "translation": [-0.5, 0, 0],
+              "cell_size": 0.05, "motion": { "dynamic": { "density": 500 } } },
+            { "geometry": { "sphere": { "radius": 0.05 } }, "translation": [0.5, 0, 0],
+              "cell_size": 0.05,
+              "motion": { "dynamic": { "density": 500, "density_schedule": [[0.001, 2000]] } } }
+        ]
+    }"#;
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = simulate(json, &cache);
+    let volume = 4.0 / 3.0 * std::f64::consts::PI * 0.05f64.powi(3);
+    while sim.solver.time() <= 0.001 {
+        sim.step();
+    }
+    sim.step();
+    let mass = |k: usize| sim.solver.bodies[k].mass_properties.mass;
+    let first = sim
+        .solver
+        .bodies
+        .iter()
+        .position(|b| b.position.x < 0.0)
+        .unwrap();
+    assert!(
+        (mass(first) - 500.0 * volume).abs() < 1e-9 * mass(first),
+        "{}",
+        mass(first)
+    );
+    assert!(
+        (mass(1 - first) - 2000.0 * volume).abs() < 1e-9 * mass(1 - first),
+        "{}",
+        mass(1 - first)
+    );
+}

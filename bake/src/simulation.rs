@@ -113,6 +113,8 @@ pub struct Simulation {
 /// A body whose density changes at given times.
 struct Schedule {
     body: BodyId,
+    /// The scene boundary the body moves.
+    boundary: usize,
     base: MassProperties,
     density: f64,
     steps: Vec<[f64; 2]>,
@@ -296,7 +298,9 @@ impl Simulation {
                 bodies.push((boundaries.len(), body));
                 if !density_schedule.is_empty() {
                     schedules.push(Schedule {
-                        body: BodyId(schedules.len() as u32),
+                        // Resolved once the bodies are attached (below).
+                        body: BodyId(u32::MAX),
+                        boundary: boundaries.len(),
                         base: mass,
                         density: *density,
                         steps: density_schedule.clone(),
@@ -415,9 +419,8 @@ impl Simulation {
             return Err(SimulationError::NoFluid);
         }
         let mut solver = Dfsph::new(scene.params(), particles, boundaries);
-        let mut ids = Vec::new();
         for (b, body) in bodies {
-            ids.extend(solver.attach_body(b, body));
+            solver.attach_body(b, body);
         }
         // Fluid pushed out of a solid starts compressed (the overlap's volume in a layer as
         // thick as the overlap): spread it before time starts.
@@ -426,10 +429,10 @@ impl Simulation {
         } else {
             (0, 0.0)
         };
-        // Schedules were numbered in body order; map them to the attached ids.
+        // Each schedule belongs to the body attached to its boundary.
         for s in &mut schedules {
-            if let Some(id) = ids.get(s.body.0 as usize) {
-                s.body = *id;
+            if let Some(id) = solver.boundaries.get(s.boundary).and_then(|b| b.body) {
+                s.body = id;
             }
         }
         Ok(Simulation {
