@@ -2,6 +2,8 @@
 //! and the particle-sampled boundaries of Akinci et al. 2012 as the baseline. Every scene is
 //! built from JSON through the same path `seam run` takes.
 
+use std::path::PathBuf;
+
 use nalgebra::Vector3;
 use seam_bake::scene::Scene;
 use seam_bake::simulation::Simulation;
@@ -402,5 +404,59 @@ fn a_density_schedule_changes_its_own_body_only() {
         (mass(1 - first) - 2000.0 * volume).abs() < 1e-9 * mass(1 - first),
         "{}",
         mass(1 - first)
+    );
+}
+
+/// Runs the wave paddle for 2 s (with `still`, its track reduced to its first keyframe),
+/// checking every step that the paddle is where its track says and no particle entered a
+/// boundary. Returns the fluid's mean x-momentum during the first forward stroke.
+fn wave_paddle(still: bool) -> f64 {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../assets/scenes");
+    let mut scene = Scene::load(dir.join("wave_paddle.json")).expect("scene");
+    if still
+        && let seam_bake::scene::Motion::Keyframed { keyframes, repeat } =
+            &mut scene.boundaries[1].motion
+    {
+        keyframes.truncate(1);
+        *repeat = false;
+    }
+    let track = scene.boundaries[1].motion.track().unwrap().unwrap();
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = Simulation::new(&scene, &dir, cache.path(), &mut |_, _| {}).expect("prepare");
+    let m = sim.solver.mass();
+    let (mut push, mut samples) = (0.0, 0);
+    while sim.solver.time() < 1.3 {
+        let s = sim.step();
+        let t = sim.solver.time();
+        assert!(
+            s.min_boundary_distance > 0.0,
+            "a particle entered a boundary at t = {t}"
+        );
+        let (q, x) = track.pose(t);
+        let b = &sim.solver.boundaries[1];
+        assert!(
+            (b.translation - x).norm() < 1e-12 && b.rotation.angle_to(&q) < 1e-12,
+            "t = {t}"
+        );
+        if (0.1..0.6).contains(&t) {
+            push += sim.solver.particles.v.iter().map(|v| m * v.x).sum::<f64>();
+            samples += 1;
+        }
+    }
+    push / samples as f64
+}
+
+#[test]
+fn a_keyframed_paddle_follows_its_track_and_pushes_the_fluid() {
+    // The shallow-water estimate of a piston wave maker, ρ w h c U t averaged over the stroke
+    // (U = 0.25 m/s, c = √(g h) = 1.37 m/s, the fluid's mass density 800 kg/m³: particle mass
+    // 0.8 ρ0 (2 r_p)³), is 6.6 kg m/s; measured 4.3 at this coarse resolution (five particle
+    // layers), and -0.5 with the paddle at rest (the water settling).
+    let push = wave_paddle(false);
+    let rest = wave_paddle(true);
+    println!("fluid x-momentum during the stroke: {push:.3} kg m/s; paddle at rest: {rest:.3}");
+    assert!(
+        push > 2.5 && push < 8.0 && rest.abs() < 1.0,
+        "{push} {rest}"
     );
 }

@@ -340,6 +340,19 @@ pub enum Motion {
         #[serde(default)]
         angular_velocity: [f64; 3],
     },
+    /// Prescribed rigid motion through keyframes (a wave paddle, a piston): the pose is
+    /// interpolated at constant velocity between consecutive keyframes (straight line, and
+    /// spherical linear interpolation of the orientation, the shorter way round), rests before
+    /// the first and after the last, or loops with `repeat` (first keyframe at time 0; time
+    /// wraps modulo the last keyframe's time). The keyframes' poses replace the boundary's
+    /// `translation` and `rotation` ([`seam_runtime::keyframes`]).
+    Keyframed {
+        /// The poses, in increasing time.
+        keyframes: Vec<KeyframeSpec>,
+        /// Loop the track.
+        #[serde(default)]
+        repeat: bool,
+    },
     /// A rigid body moved by the fluid, gravity and contacts (two-way coupling).
     Dynamic {
         /// Density of the body's material (kg/m³).
@@ -380,6 +393,44 @@ impl Motion {
             Motion::Dynamic { wall, .. } => Some(Motion::wall_thickness(*wall, particle_radius)),
             _ => None,
         }
+    }
+}
+
+/// One pose of a keyframed boundary (`"keyframes"` entries).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KeyframeSpec {
+    /// Time (s).
+    pub time: f64,
+    /// Position of the object's origin (m).
+    #[serde(default)]
+    pub translation: [f64; 3],
+    /// Orientation (none: the identity).
+    #[serde(default)]
+    pub rotation: Option<Rotation>,
+}
+
+impl Motion {
+    /// The keyframe track of a keyframed motion; `None` for the other motions.
+    pub fn track(
+        &self,
+    ) -> Option<
+        Result<seam_runtime::keyframes::KeyframeTrack, seam_runtime::keyframes::KeyframeError>,
+    > {
+        let Motion::Keyframed { keyframes, repeat } = self else {
+            return None;
+        };
+        let keys = keyframes
+            .iter()
+            .map(|k| seam_runtime::keyframes::Keyframe {
+                time: k.time,
+                translation: Vector3::from(k.translation),
+                rotation: k
+                    .rotation
+                    .map_or(UnitQuaternion::identity(), |r| r.quaternion()),
+            })
+            .collect();
+        Some(seam_runtime::keyframes::KeyframeTrack::new(keys, *repeat))
     }
 }
 
@@ -436,19 +487,19 @@ pub struct BoundarySpec {
 impl BoundarySpec {
     /// The orientation as a quaternion.
     pub fn orientation(&self) -> UnitQuaternion<f64> {
-        match self.rotation {
-            Some(r) => {
-                let axis = Vector3::from(r.axis);
-                if axis.norm() > 0.0 {
-                    UnitQuaternion::from_axis_angle(
-                        &Unit::new_normalize(axis),
-                        r.angle.to_radians(),
-                    )
-                } else {
-                    UnitQuaternion::identity()
-                }
-            }
-            None => UnitQuaternion::identity(),
+        self.rotation
+            .map_or(UnitQuaternion::identity(), |r| r.quaternion())
+    }
+}
+
+impl Rotation {
+    /// The rotation as a quaternion (the identity for a zero axis).
+    pub fn quaternion(&self) -> UnitQuaternion<f64> {
+        let axis = Vector3::from(self.axis);
+        if axis.norm() > 0.0 {
+            UnitQuaternion::from_axis_angle(&Unit::new_normalize(axis), self.angle.to_radians())
+        } else {
+            UnitQuaternion::identity()
         }
     }
 }
@@ -738,6 +789,29 @@ impl Scene {
                         return Err(bad(key("motion"), "velocities must be finite".into()));
                     }
                 }
+                Motion::Keyframed { keyframes, .. } => {
+                    for (k, f) in keyframes.iter().enumerate() {
+                        if let Some(r) = f.rotation
+                            && (!finite3(&r.axis)
+                                || Vector3::from(r.axis).norm() == 0.0
+                                || !r.angle.is_finite())
+                        {
+                            return Err(bad(
+                                key(&format!("motion.keyframed.keyframes[{k}].rotation")),
+                                "the axis must be finite and non-zero, the angle finite".into(),
+                            ));
+                        }
+                    }
+                    if let Some(Err(e)) = b.motion.track() {
+                        let at = match e {
+                            seam_runtime::keyframes::KeyframeError::Invalid { index, .. } => {
+                                format!("motion.keyframed.keyframes[{index}]")
+                            }
+                            _ => "motion.keyframed".into(),
+                        };
+                        return Err(bad(key(&at), e.to_string()));
+                    }
+                }
                 Motion::Dynamic {
                     density,
                     wall,
@@ -928,6 +1002,39 @@ mod tests {
         assert!(
             e.to_string()
                 .contains("`boundaries[0].motion.dynamic.density`"),
+            "{e}"
+        );
+        let keyframed = |keys: &str, repeat: bool| {
+            MINIMAL.replace(
+                "\"invert\": true",
+                &format!(r#""motion": {{ "keyframed": {{ "keyframes": [{keys}], "repeat": {repeat} }} }}"#),
+            )
+        };
+        let good = r#"{ "time": 0 }, { "time": 1, "translation": [0.1, 0, 0],
+            "rotation": { "axis": [0, 1, 0], "angle": 30 } }"#;
+        let scene = Scene::from_json(&keyframed(good, true)).unwrap();
+        let track = scene.boundaries[0].motion.track().unwrap().unwrap();
+        assert!((track.pose(0.5).1.x - 0.05).abs() < 1e-12);
+        let e = Scene::from_json(&keyframed(r#"{ "time": 0 }, { "time": 0 }"#, false)).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`boundaries[0].motion.keyframed.keyframes[1]`")
+                && e.to_string().contains("do not increase"),
+            "{e}"
+        );
+        let e =
+            Scene::from_json(&keyframed(r#"{ "time": 0.5 }, { "time": 1 }"#, true)).unwrap_err();
+        assert!(
+            e.to_string().contains("`boundaries[0].motion.keyframed`"),
+            "{e}"
+        );
+        let e = Scene::from_json(&keyframed("", false)).unwrap_err();
+        assert!(e.to_string().contains("at least one keyframe"), "{e}");
+        let spin = r#"{ "time": 0, "rotation": { "axis": [0, 0, 0], "angle": 3 } }"#;
+        let e = Scene::from_json(&keyframed(spin, false)).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("`boundaries[0].motion.keyframed.keyframes[0].rotation`"),
             "{e}"
         );
     }

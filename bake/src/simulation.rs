@@ -184,6 +184,10 @@ impl Simulation {
                 b.linear_velocity = Vector3::from(linear_velocity);
                 b.angular_velocity = Vector3::from(angular_velocity);
             }
+            if let Some(track) = spec.motion.track() {
+                let track = track.map_err(|e| fail(e.to_string()))?;
+                b = b.with_track(Arc::new(track));
+            }
             // The fluid-side signed distance in the boundary's frame (the map's Φ, exactly).
             let (invert, thickness) = (spec.invert, spec.thickness);
             let fluid_phi = exact.as_ref().map(|(e, bounds)| {

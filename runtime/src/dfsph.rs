@@ -65,6 +65,7 @@ use rayon::prelude::*;
 
 use crate::boundary::DensityMap;
 use crate::kernel::{CubicSpline, Kernel, KernelTable};
+use crate::keyframes::KeyframeTrack;
 use crate::neighborhood::NeighborSearch;
 use crate::particle_boundary::ParticleBoundary;
 use crate::rigid_body::{BodyId, RigidBody};
@@ -236,6 +237,10 @@ pub struct Boundary {
     /// contacts with other bodies must not take for a deep penetration. `None`: the solid is
     /// all of `Φ < 0`.
     pub wall: Option<f64>,
+    /// A prescribed keyframed motion ([`Boundary::with_track`]): at the start of every step
+    /// the pose and velocities are set from the track at the current time, and the step ends
+    /// at the track's pose (no drift). Not for a boundary moved by a body.
+    pub track: Option<Arc<KeyframeTrack>>,
 }
 
 impl Boundary {
@@ -260,6 +265,41 @@ impl Boundary {
             friction: 0.0,
             body: None,
             wall: None,
+            track: None,
+        }
+    }
+
+    /// The same boundary moved along a keyframe track, starting at its pose and velocities
+    /// at time 0.
+    ///
+    /// ```
+    /// use std::sync::Arc;
+    /// use nalgebra::{UnitQuaternion, Vector3};
+    /// use seam_runtime::boundary::DensityMap;
+    /// use seam_runtime::dfsph::Boundary;
+    /// use seam_runtime::keyframes::{Keyframe, KeyframeTrack};
+    /// # fn demo(map: Arc<DensityMap>) -> Result<(), seam_runtime::keyframes::KeyframeError> {
+    /// let at = |time: f64, x: f64| Keyframe {
+    ///     time,
+    ///     translation: Vector3::new(x, 0.0, 0.0),
+    ///     rotation: UnitQuaternion::identity(),
+    /// };
+    /// let track = KeyframeTrack::new(vec![at(0.0, -0.8), at(0.5, -0.6), at(1.0, -0.8)], true)?;
+    /// let paddle = Boundary::fixed(map).with_track(Arc::new(track));
+    /// assert_eq!(paddle.linear_velocity, Vector3::new(0.4, 0.0, 0.0));
+    /// # Ok(()) }
+    /// ```
+    pub fn with_track(mut self, track: Arc<KeyframeTrack>) -> Boundary {
+        self.track = Some(track);
+        self.follow_track(0.0);
+        self
+    }
+
+    /// Sets the pose and velocities from the track at time `t` (nothing without a track).
+    fn follow_track(&mut self, t: f64) {
+        if let Some(track) = &self.track {
+            (self.rotation, self.translation) = track.pose(t);
+            (self.linear_velocity, self.angular_velocity) = track.velocity(t);
         }
     }
 
@@ -1446,6 +1486,11 @@ impl Dfsph {
         let start = Instant::now();
         let dt = self.time_step();
         stats.dt = dt;
+        for b in &mut self.boundaries {
+            if b.body.is_none() {
+                b.follow_track(self.time);
+            }
+        }
         for body in &mut self.bodies {
             body.fluid_impulse = Vector3::zeros();
             body.fluid_angular_impulse = Vector3::zeros();
@@ -1462,7 +1507,10 @@ impl Dfsph {
         let start = Instant::now();
         for b in &mut self.boundaries {
             if b.body.is_none() {
-                (b.rotation, b.translation) = b.pose_after(dt);
+                (b.rotation, b.translation) = match &b.track {
+                    Some(track) => track.pose(self.time + dt),
+                    None => b.pose_after(dt),
+                };
             }
         }
         self.advance_bodies(dt);

@@ -51,6 +51,7 @@ pub mod boundary;
 pub mod dense_grid;
 pub mod dfsph;
 pub mod kernel;
+pub mod keyframes;
 pub mod legendre;
 pub mod neighborhood;
 pub mod particle_boundary;
