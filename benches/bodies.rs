@@ -32,6 +32,9 @@ fn obstacle(model: BoundaryModel) -> Option<Simulation> {
     scene.solver.boundary_model = model;
     let cache = root.join("target/bodies-bench-cache");
     let mut sim = Simulation::new(&scene, &dir, &cache, &mut |_, _| {}).expect("scene");
+    // The map lookups that measure Φ at particles for a sampled scene's statistics are not
+    // part of Akinci et al.'s method: a timing of the baseline leaves them out.
+    sim.solver.params.sampled_distance = false;
     // Into the flow: the column has collapsed and reaches the dragon.
     while sim.solver.time() < 0.4 {
         sim.step();

@@ -460,3 +460,50 @@ fn a_keyframed_paddle_follows_its_track_and_pushes_the_fluid() {
         "{push} {rest}"
     );
 }
+
+#[test]
+fn sampled_boundaries_report_the_maps_distance_without_projecting() {
+    // A block resting on the floor of a tank seen through boundary particles: the statistics
+    // measure Φ on the tank's map (a particle on the floor sits about r_p above it), but
+    // nothing is projected; without the diagnostic Φ is not evaluated at all.
+    let json = r#"{
+        "solver": { "particle_radius": 0.025, "boundary_model": "particles" },
+        "fluid": [ { "min": [-0.2, 0.03, -0.2], "max": [0.2, 0.3, 0.2] } ],
+        "boundaries": [ { "geometry": { "box": { "half": [0.3, 0.4, 0.3] } },
+            "translation": [0, 0.4, 0], "invert": true, "cell_size": 0.05 } ]
+    }"#;
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = simulate(json, &cache);
+    assert!(sim.solver.params.sampled_distance);
+    let mut lowest = f64::INFINITY;
+    while sim.solver.time() < 0.3 {
+        let s = sim.step();
+        assert_eq!(s.projected, 0);
+        lowest = lowest.min(s.min_boundary_distance);
+    }
+    let floor = sim
+        .solver
+        .particles
+        .x
+        .iter()
+        .map(|x| x.y)
+        .fold(f64::INFINITY, f64::min);
+    println!("smallest Φ over the run {lowest:.4}, lowest particle now at y = {floor:.4}");
+    assert!(lowest.is_finite() && lowest < 0.05, "{lowest}");
+    // Inside the tank Φ is the distance to the nearest wall, exactly.
+    let s = sim.step();
+    let exact = sim
+        .solver
+        .particles
+        .x
+        .iter()
+        .map(|x| x.y.min(0.8 - x.y).min(0.3 - x.x.abs()).min(0.3 - x.z.abs()))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        (s.min_boundary_distance - exact).abs() < 2e-3,
+        "{} vs {exact}",
+        s.min_boundary_distance
+    );
+    sim.solver.params.sampled_distance = false;
+    assert_eq!(sim.step().min_boundary_distance, f64::INFINITY);
+}

@@ -915,6 +915,8 @@ impl Scene {
                 BoundaryPredictionSpec::Advected => BoundaryPrediction::Advected,
                 BoundaryPredictionSpec::Linear => BoundaryPrediction::Linear,
             },
+            // Boundary particles do not give Φ: measure it on the maps for the statistics.
+            sampled_distance: s.boundary_model == BoundaryModel::Particles,
         }
     }
 

@@ -217,8 +217,9 @@ pub struct Boundary {
     /// its ρ_B and ∇ρ_B; it always provides Φ for contacts between bodies.
     pub map: Arc<DensityMap>,
     /// Boundary particles (Akinci et al. 2012): when set, the fluid sees these instead of the
-    /// map's ρ_B (the baseline of chapter 7); Φ is then not evaluated at fluid particles, so
-    /// nothing pushes a particle that crossed the surface back out.
+    /// map's ρ_B (the baseline of chapter 7); nothing then pushes a particle that crossed the
+    /// surface back out (Φ is evaluated for the statistics only, with
+    /// [`DfsphParams::sampled_distance`]).
     pub sampled: Option<Arc<ParticleBoundary>>,
     /// Orientation of the map's frame in the world.
     pub rotation: UnitQuaternion<f64>,
@@ -364,6 +365,11 @@ pub struct DfsphParams {
     pub kernel_tables: bool,
     /// How the constant-density solver predicts the boundary density at `t + Δt`.
     pub boundary_prediction: BoundaryPrediction,
+    /// Also evaluate the maps' Φ at every particle for particle-sampled boundaries, for
+    /// [`StepStats::min_boundary_distance`] only (nothing is projected: the baseline stays
+    /// Akinci et al.'s). Off by default: it costs one map lookup per particle and step, which
+    /// a timing of the baseline must not include.
+    pub sampled_distance: bool,
 }
 
 /// How the constant-density solver predicts a particle's boundary density ρ_B at `t + Δt`
@@ -408,6 +414,7 @@ impl Default for DfsphParams {
             contact_friction: 0.3,
             kernel_tables: false,
             boundary_prediction: BoundaryPrediction::Advected,
+            sampled_distance: false,
         }
     }
 }
@@ -463,6 +470,7 @@ pub struct StepStats {
     /// Kinetic energy.
     pub kinetic_energy: f64,
     /// Smallest Φ over particles and boundaries after the step (+∞ far from every boundary).
+    /// Particle-sampled boundaries count only with [`DfsphParams::sampled_distance`].
     pub min_boundary_distance: f64,
     /// Particles projected out of a boundary in this step.
     pub projected: usize,
@@ -522,6 +530,9 @@ struct BoundaryAt {
     sampled_rho: f64,
     sampled_grad: Vector3<f64>,
     sampled_rate: f64,
+    /// Smallest map Φ of the particle-sampled boundaries (with
+    /// [`DfsphParams::sampled_distance`]; +∞ otherwise): statistics only.
+    sampled_phi: f64,
 }
 
 impl BoundaryAt {
@@ -534,6 +545,7 @@ impl BoundaryAt {
         sampled_rho: 0.0,
         sampled_grad: Vector3::new(0.0, 0.0, 0.0),
         sampled_rate: 0.0,
+        sampled_phi: f64::INFINITY,
     };
 }
 
@@ -804,10 +816,20 @@ impl Dfsph {
         }
     }
 
-    /// Boundary lookups at `x` with the boundaries at their current poses.
-    fn lookup(boundaries: &[Boundary], x: &Vector3<f64>) -> BoundaryAt {
+    /// Boundary lookups at `x` with the boundaries at their current poses; with
+    /// `sampled_distance`, also the maps' Φ of particle-sampled boundaries.
+    fn lookup(boundaries: &[Boundary], x: &Vector3<f64>, sampled_distance: bool) -> BoundaryAt {
         let mut out = BoundaryAt::NONE;
         for b in boundaries {
+            if sampled_distance && b.sampled.is_some() {
+                let s = b
+                    .map
+                    .get()
+                    .sample_rigid(&Point3::from(*x), &b.rotation, &b.translation);
+                if s.in_band {
+                    out.sampled_phi = out.sampled_phi.min(s.phi);
+                }
+            }
             let Some(s) = Dfsph::sample_one(b, &b.rotation, &b.translation, x) else {
                 continue;
             };
@@ -831,6 +853,7 @@ impl Dfsph {
     /// ∇Φ and loses its velocity (in `self.v`) into the boundary. Returns how many moved.
     fn lookup_and_project(&mut self) -> usize {
         let gap = 0.5 * self.params.particle_radius;
+        let sampled_distance = self.params.sampled_distance;
         let boundaries = &self.boundaries;
         self.particles
             .x
@@ -838,7 +861,7 @@ impl Dfsph {
             .zip(self.v.par_iter_mut())
             .zip(self.at.par_iter_mut())
             .map(|((x, v), a)| {
-                *a = Dfsph::lookup(boundaries, x);
+                *a = Dfsph::lookup(boundaries, x, sampled_distance);
                 let mut moved = false;
                 // The linearisation may fall short near corners: a few passes.
                 for _ in 0..4 {
@@ -856,7 +879,7 @@ impl Dfsph {
                         *v -= n * vn;
                     }
                     moved = true;
-                    *a = Dfsph::lookup(boundaries, x);
+                    *a = Dfsph::lookup(boundaries, x, sampled_distance);
                 }
                 usize::from(moved)
             })
@@ -1551,7 +1574,11 @@ impl Dfsph {
                 .iter()
                 .map(|v| v.norm_squared())
                 .sum::<f64>();
-        stats.min_boundary_distance = self.at.iter().map(|a| a.phi).fold(f64::INFINITY, f64::min);
+        stats.min_boundary_distance = self
+            .at
+            .iter()
+            .map(|a| a.phi.min(a.sampled_phi))
+            .fold(f64::INFINITY, f64::min);
         stats.timings = t;
         stats
     }
