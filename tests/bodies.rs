@@ -420,10 +420,21 @@ fn wave_paddle(still: bool) -> f64 {
         keyframes.truncate(1);
         *repeat = false;
     }
-    let track = scene.boundaries[1].motion.track().unwrap().unwrap();
     let cache = tempfile::tempdir().unwrap();
     let mut sim = Simulation::new(&scene, &dir, cache.path(), &mut |_, _| {}).expect("prepare");
     let m = sim.solver.mass();
+    // The track in closed form: 0.15 m forward in 0.6 s and back, repeated every 1.2 s.
+    let expected = |t: f64| {
+        if still {
+            return (-0.9, 0.0);
+        }
+        let s = t.rem_euclid(1.2);
+        if s < 0.6 {
+            (-0.9 + 0.25 * s, 0.25)
+        } else {
+            (-0.9 + 0.25 * (1.2 - s), -0.25)
+        }
+    };
     let (mut push, mut samples) = (0.0, 0);
     while sim.solver.time() < 1.3 {
         let s = sim.step();
@@ -432,11 +443,15 @@ fn wave_paddle(still: bool) -> f64 {
             s.min_boundary_distance > 0.0,
             "a particle entered a boundary at t = {t}"
         );
-        let (q, x) = track.pose(t);
         let b = &sim.solver.boundaries[1];
+        let (x, v) = expected(t);
         assert!(
-            (b.translation - x).norm() < 1e-12 && b.rotation.angle_to(&q) < 1e-12,
-            "t = {t}"
+            (b.translation - Vector3::new(x, 0.21, 0.0)).norm() < 1e-12
+                && (b.linear_velocity - Vector3::new(v, 0.0, 0.0)).norm() < 1e-12
+                && b.rotation.angle() < 1e-12,
+            "t = {t}: {:?} {:?}",
+            b.translation,
+            b.linear_velocity
         );
         if (0.1..0.6).contains(&t) {
             push += sim.solver.particles.v.iter().map(|v| m * v.x).sum::<f64>();

@@ -484,6 +484,12 @@ pub struct BoundarySpec {
     pub friction: f64,
 }
 
+/// A rotation or hinge axis that normalises: finite, non-zero, and a finite length.
+fn usable_axis(a: &[f64; 3]) -> bool {
+    let n = Vector3::from(*a).norm();
+    n.is_finite() && n > 0.0
+}
+
 impl BoundarySpec {
     /// The orientation as a quaternion.
     pub fn orientation(&self) -> UnitQuaternion<f64> {
@@ -770,9 +776,7 @@ impl Scene {
                 ));
             }
             if let Some(r) = b.rotation
-                && (!finite3(&r.axis)
-                    || !r.angle.is_finite()
-                    || Vector3::from(r.axis).norm() == 0.0)
+                && (!finite3(&r.axis) || !r.angle.is_finite() || !usable_axis(&r.axis))
             {
                 return Err(bad(
                     key("rotation"),
@@ -790,11 +794,17 @@ impl Scene {
                     }
                 }
                 Motion::Keyframed { keyframes, .. } => {
+                    if b.translation != [0.0; 3] || b.rotation.is_some() {
+                        return Err(bad(
+                            key("translation"),
+                            "a keyframed boundary takes its pose from its keyframes: give \
+                             translation and rotation there"
+                                .into(),
+                        ));
+                    }
                     for (k, f) in keyframes.iter().enumerate() {
                         if let Some(r) = f.rotation
-                            && (!finite3(&r.axis)
-                                || Vector3::from(r.axis).norm() == 0.0
-                                || !r.angle.is_finite())
+                            && (!finite3(&r.axis) || !usable_axis(&r.axis) || !r.angle.is_finite())
                         {
                             return Err(bad(
                                 key(&format!("motion.keyframed.keyframes[{k}].rotation")),
@@ -839,9 +849,7 @@ impl Scene {
                         ));
                     }
                     if let JointSpec::Hinge { anchor, axis } = joint
-                        && (!finite3(anchor)
-                            || !finite3(axis)
-                            || Vector3::from(*axis).norm() == 0.0)
+                        && (!finite3(anchor) || !finite3(axis) || !usable_axis(axis))
                     {
                         return Err(bad(
                             key("joint.hinge"),
@@ -1014,9 +1022,17 @@ mod tests {
         };
         let good = r#"{ "time": 0 }, { "time": 1, "translation": [0.1, 0, 0],
             "rotation": { "axis": [0, 1, 0], "angle": 30 } }"#;
-        let scene = Scene::from_json(&keyframed(good, true)).unwrap();
+        let scene = Scene::from_json(&keyframed(good, false)).unwrap();
         let track = scene.boundaries[0].motion.track().unwrap().unwrap();
         assert!((track.pose(0.5).1.x - 0.05).abs() < 1e-12);
+        // A loop must close.
+        let e = Scene::from_json(&keyframed(good, true)).unwrap_err();
+        assert!(e.to_string().contains("closed loop"), "{e}");
+        let looped = r#"{ "time": 0 }, { "time": 1, "translation": [0.1, 0, 0] }, { "time": 2 }"#;
+        assert!(Scene::from_json(&keyframed(looped, true)).is_ok());
+        let huge = r#"{ "time": 0, "rotation": { "axis": [1e200, 1e200, 0], "angle": 3 } }"#;
+        let e = Scene::from_json(&keyframed(huge, false)).unwrap_err();
+        assert!(e.to_string().contains("keyframes[0].rotation"), "{e}");
         let e = Scene::from_json(&keyframed(r#"{ "time": 0 }, { "time": 0 }"#, false)).unwrap_err();
         assert!(
             e.to_string()

@@ -162,14 +162,16 @@ fn rotating() -> Res {
     );
     println!("|---|---|---|");
     let mut runs = Vec::new();
+    let mut lowest = Vec::new();
     for model in [BoundaryModel::DensityMap, BoundaryModel::Particles] {
         let mut scene = Scene::load(scenes().join("rotating_sphere.json"))?;
         scene.solver.boundary_model = model;
         let mut sim = prepare(&scene)?;
         let mut samples = Vec::new();
         let mut next = 0.5;
+        let mut min_phi = f64::INFINITY;
         while sim.solver.time() < scene.output.until {
-            sim.step();
+            min_phi = min_phi.min(sim.step().min_boundary_distance);
             if sim.solver.time() >= next {
                 // Inside the sphere only: a particle that slipped through a sampled wall
                 // falls freely and would dominate the sum.
@@ -187,6 +189,7 @@ fn rotating() -> Res {
             }
         }
         runs.push(samples);
+        lowest.push(min_phi);
     }
     for (a, b) in runs[0].iter().zip(&runs[1]) {
         println!(
@@ -194,6 +197,10 @@ fn rotating() -> Res {
             a.0, a.1, b.1, b.2
         );
     }
+    println!(
+        "\nSmallest Φ at a particle over the run (the sphere's map; for boundary particles measured only): density map {:.4} m, boundary particles {:.4} m.",
+        lowest[0], lowest[1]
+    );
     Ok(())
 }
 

@@ -287,7 +287,9 @@ impl Boundary {
     /// };
     /// let track = KeyframeTrack::new(vec![at(0.0, -0.8), at(0.5, -0.6), at(1.0, -0.8)], true)?;
     /// let paddle = Boundary::fixed(map).with_track(Arc::new(track));
-    /// assert_eq!(paddle.linear_velocity, Vector3::new(0.4, 0.0, 0.0));
+    /// // At time 0 the paddle is at the first keyframe, moving at 0.4 m/s along x.
+    /// assert!((paddle.translation.x + 0.8).abs() < 1e-12);
+    /// assert!((paddle.linear_velocity.x - 0.4).abs() < 1e-12);
     /// # Ok(()) }
     /// ```
     pub fn with_track(mut self, track: Arc<KeyframeTrack>) -> Boundary {
@@ -644,6 +646,11 @@ impl Dfsph {
         };
         let mut t = StepTimings::default();
         s.v.clone_from(&s.particles.v);
+        for b in &mut s.boundaries {
+            if b.body.is_none() {
+                b.follow_track(0.0);
+            }
+        }
         s.update_neighbors_and_factors(&mut t);
         s.particles.v.clone_from(&s.v);
         s
@@ -744,6 +751,8 @@ impl Dfsph {
         let id = BodyId(self.bodies.len() as u32);
         self.bodies.push(body);
         self.boundaries[b].body = Some(id);
+        // The body moves the boundary from now on, not a prescribed track.
+        self.boundaries[b].track = None;
         self.sync_boundary(b);
         Some(id)
     }
@@ -1221,6 +1230,24 @@ impl Dfsph {
                 .map(|p| b.velocity_at(&(rot * p + trans)).norm())
                 .fold(m.max(b.linear_velocity.norm()), f64::max)
         });
+        // Prescribed motions: the fastest point of the map's box, so an animated or
+        // keyframed boundary moves less than the CFL distance per step too.
+        let vmax = self
+            .boundaries
+            .iter()
+            .filter(|b| b.body.is_none() && b.is_moving())
+            .fold(vmax, |m, b| {
+                let d = b.map.get().domain();
+                let reach = (0..8)
+                    .map(|k| {
+                        Vector3::from(
+                            [0, 1, 2].map(|a| if k >> a & 1 == 1 { d.max[a] } else { d.min[a] }),
+                        )
+                        .norm()
+                    })
+                    .fold(0.0, f64::max);
+                m.max(b.linear_velocity.norm() + b.angular_velocity.norm() * reach)
+            });
         let dt = if vmax > 0.0 {
             p.cfl_factor * 0.4 * 2.0 * p.particle_radius / vmax
         } else {
@@ -1530,10 +1557,12 @@ impl Dfsph {
         let start = Instant::now();
         for b in &mut self.boundaries {
             if b.body.is_none() {
-                (b.rotation, b.translation) = match &b.track {
-                    Some(track) => track.pose(self.time + dt),
-                    None => b.pose_after(dt),
-                };
+                match &b.track {
+                    // Pose and velocities at the step's end, so the lookups after the step
+                    // (and the divergence solve) see the segment the boundary is in then.
+                    Some(_) => b.follow_track(self.time + dt),
+                    None => (b.rotation, b.translation) = b.pose_after(dt),
+                }
             }
         }
         self.advance_bodies(dt);

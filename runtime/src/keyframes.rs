@@ -10,9 +10,9 @@
 //! within a step from a boundary's pose and velocities ([`crate::dfsph::Boundary::pose_after`]),
 //! so a step inside one segment follows the track exactly.
 //!
-//! Before the first keyframe and after the last the boundary rests at the end pose; a
-//! repeating track starts at time 0 and wraps time modulo the last keyframe's time (close the
-//! loop with a last keyframe equal to the first).
+//! A track that does not repeat rests at the first pose before the first keyframe and at the
+//! last one after it. A repeating track starts at time 0, ends on its first pose (a closed
+//! loop, checked) and wraps every time, negative ones too, modulo the last keyframe's time.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -41,8 +41,11 @@ pub enum KeyframeError {
         /// What is wrong.
         problem: &'static str,
     },
-    /// A repeating track must start at time 0 and last a positive time.
-    #[error("a repeating track needs a first keyframe at time 0 and a later last one")]
+    /// A repeating track must start at time 0, last a positive time and end where it starts.
+    #[error(
+        "a repeating track needs a first keyframe at time 0 and a later last one with the \
+         first one's pose (a closed loop)"
+    )]
     BadLoop,
 }
 
@@ -96,8 +99,14 @@ impl KeyframeTrack {
             }
             last = k.time;
         }
-        if repeat && (keys.len() < 2 || keys[0].time != 0.0) {
-            return Err(KeyframeError::BadLoop);
+        if repeat {
+            let (first, last) = (&keys[0], &keys[keys.len() - 1]);
+            let closed = (last.translation - first.translation).norm()
+                <= 1e-9 * (1.0 + first.translation.norm())
+                && last.rotation.angle_to(&first.rotation) <= 1e-9;
+            if keys.len() < 2 || first.time != 0.0 || !closed {
+                return Err(KeyframeError::BadLoop);
+            }
         }
         Ok(KeyframeTrack { keys, repeat })
     }
@@ -253,6 +262,13 @@ mod tests {
         let mut late = keys.clone();
         late[0].time = 0.1;
         assert_eq!(KeyframeTrack::new(late, true), Err(KeyframeError::BadLoop));
+        let mut open = keys.clone();
+        open[2].translation.x = 0.01;
+        assert_eq!(
+            KeyframeTrack::new(open.clone(), true),
+            Err(KeyframeError::BadLoop)
+        );
+        assert!(KeyframeTrack::new(open, false).is_ok());
         let mut unordered = keys.clone();
         unordered[2].time = 0.5;
         assert!(matches!(
