@@ -60,26 +60,48 @@ fn step(c: &mut Criterion) {
     g.throughput(criterion::Throughput::Elements(n as u64));
     for (name, sim) in [("density maps", maps), ("boundary particles", particles)] {
         let sim = RefCell::new(sim);
-        let search = RefCell::new((0.0, 0.0, 0usize));
+        // Per-part time summed over every step criterion ran, and the number of steps.
+        let parts = RefCell::new(([0.0f64; 7], 0usize));
         g.bench_function(format!("step, {name}, {n} fluid particles"), |b| {
             b.iter_custom(|iters| {
                 let mut sim = sim.borrow_mut();
-                let mut s = search.borrow_mut();
+                let mut p = parts.borrow_mut();
                 let start = std::time::Instant::now();
                 for _ in 0..iters {
                     let t = sim.step().timings;
-                    s.0 += t.neighborhood + t.boundary;
-                    s.1 += t.total();
-                    s.2 += 1;
+                    let each = [
+                        t.neighborhood,
+                        t.boundary,
+                        t.factors,
+                        t.non_pressure,
+                        t.density_solver,
+                        t.divergence_solver,
+                        t.bodies,
+                    ];
+                    for (sum, v) in p.0.iter_mut().zip(each) {
+                        *sum += v;
+                    }
+                    p.1 += 1;
                 }
                 start.elapsed()
             })
         });
-        let s = search.borrow();
+        let p = parts.borrow();
+        let ms = p.0.map(|v| v / p.1.max(1) as f64 * 1e3);
         println!(
-            "{name}: neighbourhood search + boundary lookups {:.2} ms of {:.2} ms per step",
-            s.0 / s.2.max(1) as f64 * 1e3,
-            s.1 / s.2.max(1) as f64 * 1e3
+            "{name}: neighbourhood search + boundary lookups {:.2} ms of {:.2} ms per step \
+             (neighbourhood {:.2}, boundary {:.2}, densities and factors {:.2}, non-pressure \
+             {:.2}, density solver {:.2}, divergence solver {:.2}, bodies {:.2}; mean over {} steps)",
+            ms[0] + ms[1],
+            ms.iter().sum::<f64>(),
+            ms[0],
+            ms[1],
+            ms[2],
+            ms[3],
+            ms[4],
+            ms[5],
+            ms[6],
+            p.1
         );
     }
     g.finish();
