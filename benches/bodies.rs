@@ -68,16 +68,7 @@ fn step(c: &mut Criterion) {
                 let mut p = parts.borrow_mut();
                 let start = std::time::Instant::now();
                 for _ in 0..iters {
-                    let t = sim.step().timings;
-                    let each = [
-                        t.neighborhood,
-                        t.boundary,
-                        t.factors,
-                        t.non_pressure,
-                        t.density_solver,
-                        t.divergence_solver,
-                        t.bodies,
-                    ];
+                    let each = sim.step().timings.parts();
                     for (sum, v) in p.0.iter_mut().zip(each) {
                         *sum += v;
                     }

@@ -163,9 +163,8 @@ seconds_density_solver,seconds_divergence_solver,seconds_bodies";
 
 /// One row of `stats.csv` for the step that ended at `time`.
 pub fn stats_row(time: f64, particles: usize, s: &StepStats) -> String {
-    let t = &s.timings;
-    format!(
-        "{time:.6},{:.6e},{particles},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e}",
+    let mut row = format!(
+        "{time:.6},{:.6e},{particles},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{}",
         s.dt,
         s.density_iterations,
         s.divergence_iterations,
@@ -175,14 +174,11 @@ pub fn stats_row(time: f64, particles: usize, s: &StepStats) -> String {
         s.kinetic_energy,
         s.min_boundary_distance,
         s.projected,
-        t.neighborhood,
-        t.boundary,
-        t.factors,
-        t.non_pressure,
-        t.density_solver,
-        t.divergence_solver,
-        t.bodies,
-    )
+    );
+    for part in s.timings.parts() {
+        row.push_str(&format!(",{part:.4e}"));
+    }
+    row
 }
 
 #[cfg(test)]

@@ -343,9 +343,10 @@ pub enum Motion {
     /// Prescribed rigid motion through keyframes (a wave paddle, a piston): the pose is
     /// interpolated at constant velocity between consecutive keyframes (straight line, and
     /// spherical linear interpolation of the orientation, the shorter way round), rests before
-    /// the first and after the last, or loops with `repeat` (first keyframe at time 0; time
-    /// wraps modulo the last keyframe's time). The keyframes' poses replace the boundary's
-    /// `translation` and `rotation` ([`seam_runtime::keyframes`]).
+    /// the first and after the last, or loops with `repeat` (first keyframe at time 0, last
+    /// one on the first pose; time wraps modulo the last keyframe's time). The keyframes'
+    /// poses replace the boundary's `translation` and `rotation`, which must be left out
+    /// ([`seam_runtime::keyframes`]).
     Keyframed {
         /// The poses, in increasing time.
         keyframes: Vec<KeyframeSpec>,
@@ -484,10 +485,18 @@ pub struct BoundarySpec {
     pub friction: f64,
 }
 
-/// A rotation or hinge axis that normalises: finite, non-zero, and a finite length.
+/// A rotation or hinge axis that normalises: a finite, non-zero length (which also rules out
+/// non-finite components).
 fn usable_axis(a: &[f64; 3]) -> bool {
     let n = Vector3::from(*a).norm();
     n.is_finite() && n > 0.0
+}
+
+impl Rotation {
+    /// An axis that normalises and a finite angle.
+    fn is_valid(&self) -> bool {
+        usable_axis(&self.axis) && self.angle.is_finite()
+    }
 }
 
 impl BoundarySpec {
@@ -776,7 +785,7 @@ impl Scene {
                 ));
             }
             if let Some(r) = b.rotation
-                && (!finite3(&r.axis) || !r.angle.is_finite() || !usable_axis(&r.axis))
+                && !r.is_valid()
             {
                 return Err(bad(
                     key("rotation"),
@@ -804,7 +813,7 @@ impl Scene {
                     }
                     for (k, f) in keyframes.iter().enumerate() {
                         if let Some(r) = f.rotation
-                            && (!finite3(&r.axis) || !usable_axis(&r.axis) || !r.angle.is_finite())
+                            && !r.is_valid()
                         {
                             return Err(bad(
                                 key(&format!("motion.keyframed.keyframes[{k}].rotation")),
@@ -849,7 +858,7 @@ impl Scene {
                         ));
                     }
                     if let JointSpec::Hinge { anchor, axis } = joint
-                        && (!finite3(anchor) || !finite3(axis) || !usable_axis(axis))
+                        && (!finite3(anchor) || !usable_axis(axis))
                     {
                         return Err(bad(
                             key("joint.hinge"),

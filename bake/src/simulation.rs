@@ -25,7 +25,7 @@ use seam_formats::{AssetKind, Container, Manifest, Source};
 use seam_runtime::boundary::DensityMap;
 use seam_runtime::dfsph::{Boundary, Dfsph, Particles, StepStats};
 use seam_runtime::particle_boundary::ParticleBoundary;
-use seam_runtime::rigid_body::{BodyId, Joint, MassProperties, RigidBody};
+use seam_runtime::rigid_body::{Joint, MassProperties, RigidBody};
 use seam_runtime::sdf::HpSdf;
 use serde_json::json;
 
@@ -112,8 +112,7 @@ pub struct Simulation {
 
 /// A body whose density changes at given times.
 struct Schedule {
-    body: BodyId,
-    /// The scene boundary the body moves.
+    /// The scene boundary whose body it changes.
     boundary: usize,
     base: MassProperties,
     density: f64,
@@ -302,8 +301,6 @@ impl Simulation {
                 bodies.push((boundaries.len(), body));
                 if !density_schedule.is_empty() {
                     schedules.push(Schedule {
-                        // Resolved once the bodies are attached (below).
-                        body: BodyId(u32::MAX),
                         boundary: boundaries.len(),
                         base: mass,
                         density: *density,
@@ -433,12 +430,6 @@ impl Simulation {
         } else {
             (0, 0.0)
         };
-        // Each schedule belongs to the body attached to its boundary.
-        for s in &mut schedules {
-            if let Some(id) = solver.boundaries.get(s.boundary).and_then(|b| b.body) {
-                s.body = id;
-            }
-        }
         Ok(Simulation {
             solver,
             boundaries: prepared,
@@ -475,7 +466,8 @@ impl Simulation {
                 .rev()
                 .find(|[time, _]| *time <= t)
                 .map_or(s.density, |[_, d]| *d);
-            if let Some(body) = self.solver.bodies.get_mut(s.body.0 as usize) {
+            let id = self.solver.boundaries.get(s.boundary).and_then(|b| b.body);
+            if let Some(body) = id.and_then(|id| self.solver.bodies.get_mut(id.0 as usize)) {
                 body.mass_properties = s.base.scaled(density / s.density);
             }
         }

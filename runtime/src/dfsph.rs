@@ -238,9 +238,10 @@ pub struct Boundary {
     /// contacts with other bodies must not take for a deep penetration. `None`: the solid is
     /// all of `Φ < 0`.
     pub wall: Option<f64>,
-    /// A prescribed keyframed motion ([`Boundary::with_track`]): at the start of every step
-    /// the pose and velocities are set from the track at the current time, and the step ends
-    /// at the track's pose (no drift). Not for a boundary moved by a body.
+    /// A prescribed keyframed motion ([`Boundary::with_track`]): [`Dfsph::new`] puts the
+    /// boundary on the track at time 0, and every step ends on the track's pose and
+    /// velocities at its end time (no drift). [`Dfsph::attach_body`] clears it: a body moves
+    /// its boundary itself.
     pub track: Option<Arc<KeyframeTrack>>,
 }
 
@@ -442,15 +443,30 @@ pub struct StepTimings {
 }
 
 impl StepTimings {
+    /// The parts in declaration order: neighbourhood, boundary, factors, non-pressure,
+    /// density solver, divergence solver, bodies (the column order of `stats.csv`).
+    ///
+    /// ```
+    /// use seam_runtime::dfsph::StepTimings;
+    /// let t = StepTimings { boundary: 2.0, bodies: 0.5, ..StepTimings::default() };
+    /// assert_eq!(t.parts(), [0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.5]);
+    /// assert_eq!(t.total(), 2.5);
+    /// ```
+    pub fn parts(&self) -> [f64; 7] {
+        [
+            self.neighborhood,
+            self.boundary,
+            self.factors,
+            self.non_pressure,
+            self.density_solver,
+            self.divergence_solver,
+            self.bodies,
+        ]
+    }
+
     /// The sum of the parts.
     pub fn total(&self) -> f64 {
-        self.neighborhood
-            + self.boundary
-            + self.factors
-            + self.non_pressure
-            + self.density_solver
-            + self.divergence_solver
-            + self.bodies
+        self.parts().iter().sum()
     }
 }
 
@@ -1536,11 +1552,6 @@ impl Dfsph {
         let start = Instant::now();
         let dt = self.time_step();
         stats.dt = dt;
-        for b in &mut self.boundaries {
-            if b.body.is_none() {
-                b.follow_track(self.time);
-            }
-        }
         for body in &mut self.bodies {
             body.fluid_impulse = Vector3::zeros();
             body.fluid_angular_impulse = Vector3::zeros();

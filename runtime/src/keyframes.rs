@@ -78,7 +78,7 @@ pub struct KeyframeTrack {
 
 impl KeyframeTrack {
     /// The track through `keys` (times strictly increasing, everything finite); `repeat`
-    /// loops it (first keyframe at time 0, at least two keyframes).
+    /// loops it (at least two keyframes, the first at time 0, the last on the first's pose).
     pub fn new(keys: Vec<Keyframe>, repeat: bool) -> Result<KeyframeTrack, KeyframeError> {
         if keys.is_empty() {
             return Err(KeyframeError::Empty);
