@@ -84,6 +84,10 @@ pub struct FieldId(pub usize);
 /// Most refinement cycles a tetrahedron can go through (7 bits each in a `u64`).
 pub const MAX_CYCLES: u32 = 8;
 
+/// The most tetrahedron slots a [`RefinableMesh`] holds (face links pack a slot and a face
+/// index in 32 bits).
+pub const MAX_TETS: usize = (1 << 30) - 1;
+
 const GEN_MASK: u64 = 0x3f;
 const LOCK_BIT: u64 = 1 << 62;
 const TAG_A: u8 = 1;
@@ -178,6 +182,9 @@ pub enum RefineError {
         /// The tetrahedron the step started from.
         tet: u32,
     },
+    /// The mesh would hold more than [`MAX_TETS`] tetrahedron slots.
+    #[error("the mesh would exceed {MAX_TETS} tetrahedra")]
+    TooManyTets,
     /// The input mesh is not a valid tetrahedral mesh.
     #[error("invalid mesh: {0}")]
     InvalidMesh(String),
@@ -224,10 +231,10 @@ enum Storage {
 }
 
 /// What lies across a face of a tetrahedron written by an operation.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Link {
-    /// Another new tetrahedron (its index in the operation).
-    Inner(u16),
+    /// Another new tetrahedron (its index in the operation) and its face.
+    Inner(u16, u8),
     /// A tetrahedron outside the cavity and its face.
     Outer(u32, u8),
     /// Nothing: the face is on the boundary.
@@ -238,12 +245,23 @@ enum Link {
 #[derive(Debug, Clone, Default)]
 struct Scratch {
     outer: Vec<(u128, u32, u8)>,
-    faces: Vec<(u128, u16, u8)>,
+    /// First occurrences of new faces: table slot, new tetrahedron, face.
+    faces: Vec<(u32, u16, u8)>,
     used: Vec<bool>,
     links: Vec<(u16, u8, Link)>,
     slot: Vec<u32>,
     field_values: Vec<f64>,
     table: FaceTable,
+}
+
+/// Reusable lists of the steps with cavities of varying size (C, E and the reversal of C),
+/// taken out of the mesh for the duration of a step: a step that recursively refines or
+/// coarsens a neighbour finds them empty and allocates its own.
+#[derive(Debug, Clone, Default)]
+struct StepBuffers {
+    ring: Vec<u32>,
+    old: Vec<u32>,
+    new: Vec<NewTet>,
 }
 
 /// Value tags in the [`FaceTable`] of a replacement.
@@ -301,19 +319,6 @@ impl FaceTable {
             i = (i + 1) & self.mask;
         }
     }
-
-    fn get(&self, key: u128) -> Option<u32> {
-        let mut i = self.home(key);
-        loop {
-            if self.stamps[i] != self.stamp {
-                return None;
-            }
-            if self.keys[i] == key {
-                return Some(self.vals[i]);
-            }
-            i = (i + 1) & self.mask;
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -338,6 +343,9 @@ pub struct RefinableMesh {
     /// One live tetrahedron at each live vertex.
     vertex_tet: Vec<u32>,
     tets: Vec<[u32; 4]>,
+    /// Across face `i` of `t`: the half-face `4 s + j` (face `j` of tetrahedron `s`), or
+    /// [`NO_NEIGHBOR`] on the boundary. Storing the face as well saves every replacement a
+    /// search of the neighbour's row for the way back (a cache miss per outer face).
     neighbors: Vec<[u32; 4]>,
     states: Vec<RefinementState>,
     tet_live: Vec<bool>,
@@ -349,7 +357,9 @@ pub struct RefinableMesh {
     live_vertices: usize,
     vertex_fields: Vec<Vec<f64>>,
     tet_fields: Vec<Vec<f64>>,
-    scratch: Scratch,
+    /// Boxed so that taking it out for a replacement moves a pointer, not the buffers.
+    scratch: Option<Box<Scratch>>,
+    buffers: StepBuffers,
     /// Target generation of the cycle around a centroid during [`RefinableMesh::refine_cycle`].
     vertex_mark: Vec<u8>,
     /// Whether [`RefinableMesh::replace`] records the slots it writes in `written`.
@@ -374,6 +384,30 @@ fn face_key(t: &[u32; 4], i: usize) -> u128 {
 /// The vertex indices of a packed face key.
 fn unpack(key: u128) -> [u32; 3] {
     [(key >> 64) as u32, (key >> 32) as u32, key as u32]
+}
+
+/// The single `i` in `0..4` with `pred(i)`, if exactly one.
+fn only_one(pred: impl Fn(usize) -> bool) -> Option<usize> {
+    let mut found = None;
+    for i in 0..4 {
+        if pred(i) {
+            if found.is_some() {
+                return None;
+            }
+            found = Some(i);
+        }
+    }
+    found
+}
+
+/// The slot of `x` in `v` (0 if absent; callers have checked membership).
+fn position(v: [u32; 4], x: u32) -> usize {
+    v.iter().position(|&u| u == x).unwrap_or(0)
+}
+
+/// The index of `x` in `z` (0 if absent; callers have checked membership).
+fn position_in(z: &[u32; 3], x: u32) -> usize {
+    z.iter().position(|&u| u == x).unwrap_or(0)
 }
 
 /// `v > 0`, false for NaN.
@@ -424,8 +458,26 @@ impl RefinableMesh {
                 vertex_tet[i as usize] = t as u32;
             }
         }
-        let (neighbors, _) = seam_formats::tet_mesh::face_adjacency(&tets)
+        if tets.len() > MAX_TETS {
+            return Err(RefineError::TooManyTets);
+        }
+        let (mut neighbors, _) = seam_formats::tet_mesh::face_adjacency(&tets)
             .map_err(|e| RefineError::InvalidMesh(e.to_string()))?;
+        // Tetrahedron indices to half-faces (`face_adjacency` is symmetric).
+        let back: Vec<[u32; 4]> = neighbors
+            .iter()
+            .enumerate()
+            .map(|(t, row)| {
+                row.map(|n| match neighbors.get(n as usize) {
+                    Some(other) => {
+                        let j = other.iter().position(|&x| x as usize == t).unwrap_or(0);
+                        4 * n + j as u32
+                    }
+                    None => NO_NEIGHBOR,
+                })
+            })
+            .collect();
+        neighbors = back;
         let vertex_live: Vec<bool> = vertex_tet.iter().map(|&t| t != NO_NEIGHBOR).collect();
         let live_vertices = vertex_live.iter().filter(|&&l| l).count();
         let free_vertices = (0..nv as u32)
@@ -447,7 +499,8 @@ impl RefinableMesh {
             live_vertices,
             vertex_fields: Vec::new(),
             tet_fields: Vec::new(),
-            scratch: Scratch::default(),
+            scratch: None,
+            buffers: StepBuffers::default(),
             vertex_mark: Vec::new(),
             recording: false,
             written: Vec::new(),
@@ -512,7 +565,7 @@ impl RefinableMesh {
     /// The neighbour of `t` across the face opposite its local vertex `face`, `None` on the
     /// boundary.
     pub fn neighbor(&self, t: TetId, face: usize) -> Option<TetId> {
-        let n = self.neighbors[t.0 as usize][face];
+        let n = self.nbr(t.0, face);
         (n != NO_NEIGHBOR).then_some(TetId(n))
     }
 
@@ -616,7 +669,8 @@ impl RefinableMesh {
                 }
                 [_] => {}
                 [(t, i), (s, j)] => {
-                    if self.neighbors[t as usize][i] != s || self.neighbors[s as usize][j] != t {
+                    let (ht, hs) = (4 * s + j as u32, 4 * t + i as u32);
+                    if self.neighbors[t as usize][i] != ht || self.neighbors[s as usize][j] != hs {
                         return Err(format!(
                             "face {:?} of tetrahedra {t} and {s} is not linked",
                             unpack(*key)
@@ -773,8 +827,7 @@ impl RefinableMesh {
             .iter()
             .flat_map(|&(c, _)| {
                 let t = self.vertex_tet[c as usize];
-                let n = self.neighbors[t as usize];
-                [t, n[1], n[2], n[3]]
+                [t, self.nbr(t, 1), self.nbr(t, 2), self.nbr(t, 3)]
             })
             .collect();
         self.recording = true;
@@ -938,8 +991,14 @@ impl RefinableMesh {
         self.states[t as usize].cycle_bits(k)
     }
 
+    /// The tetrahedron across face `f` of `t`, or [`NO_NEIGHBOR`].
     fn nbr(&self, t: u32, f: usize) -> u32 {
-        self.neighbors[t as usize][f]
+        let h = self.neighbors[t as usize][f];
+        if h == NO_NEIGHBOR {
+            NO_NEIGHBOR
+        } else {
+            h >> 2
+        }
     }
 
     fn pos(&self, v: u32) -> [f64; 3] {
@@ -1003,9 +1062,9 @@ impl RefinableMesh {
     /// outer faces: checks locks and orientation, writes the new tetrahedra and links their
     /// faces to each other and to the outside. On error nothing is changed.
     fn replace(&mut self, step: char, origin: u32, old: &[u32], new: &[NewTet]) -> Result<()> {
-        let mut scratch = std::mem::take(&mut self.scratch);
+        let mut scratch = self.scratch.take().unwrap_or_default();
         let result = self.replace_with(&mut scratch, step, origin, old, new);
-        self.scratch = scratch;
+        self.scratch = Some(scratch);
         result
     }
 
@@ -1033,85 +1092,27 @@ impl RefinableMesh {
                 }
             }
         }
-        // Outer faces of the cavity, what lies across them and the face it is there.
-        sc.outer.clear();
-        for &t in old {
-            for i in 0..4 {
-                let n = self.nbr(t, i);
-                if n == NO_NEIGHBOR {
-                    sc.outer.push((face_key(&self.tets[t as usize], i), n, 0));
-                } else if !old.contains(&n) {
-                    let j = (0..4).find(|&j| self.nbr(n, j) == t).unwrap_or(0);
-                    sc.outer
-                        .push((face_key(&self.tets[t as usize], i), n, j as u8));
-                }
-            }
+        let flipped = self.link_flip(&mut sc.links, old, new);
+        if !flipped {
+            self.link_matched(sc, step, origin, old, new)?;
         }
-        let has_boundary = sc.outer.iter().any(|o| o.1 == NO_NEIGHBOR);
-        // Match faces through a small open-addressing table: outer faces first, then the
-        // faces of the new tetrahedra; a new face meets its twin (an inner face) or an outer
-        // face, and what is left over is a re-triangulated boundary face (B*, D*).
-        let entries = sc.outer.len() + 4 * new.len();
-        sc.table.begin(2 * entries);
-        for (o, entry) in sc.outer.iter().enumerate() {
-            sc.table.find_or_insert(entry.0, OUTER | o as u32);
+        // Unit tests (the proptest of random sequences among them) check every flip's links
+        // against the general matching.
+        #[cfg(test)]
+        if flipped {
+            let mut fast = sc.links.clone();
+            self.link_matched(sc, step, origin, old, new)?;
+            let mut matched = sc.links.clone();
+            fast.sort_by_key(|l| (l.0, l.1));
+            matched.sort_by_key(|l| (l.0, l.1));
+            assert_eq!(fast, matched, "flip links of step {step} at {origin}");
         }
-        sc.links.clear();
-        sc.used.clear();
-        sc.used.resize(sc.outer.len(), false);
-        sc.faces.clear();
-        for (k, n) in new.iter().enumerate() {
-            for i in 0..4 {
-                let key = face_key(&n.vertices, i);
-                let (slot, found) = sc.table.find_or_insert(key, NEW_FACE | (4 * k + i) as u32);
-                match found {
-                    None => sc.faces.push((key, k as u16, i as u8)),
-                    Some(CONSUMED) => {
-                        return Err(Self::inconsistent(origin, "a face occurs three times"));
-                    }
-                    Some(v) if v & NEW_FACE != 0 => {
-                        let other = v & !NEW_FACE;
-                        sc.links
-                            .push((k as u16, i as u8, Link::Inner((other / 4) as u16)));
-                        sc.links.push((
-                            (other / 4) as u16,
-                            (other % 4) as u8,
-                            Link::Inner(k as u16),
-                        ));
-                        sc.table.vals[slot] = CONSUMED;
-                    }
-                    Some(v) => {
-                        let o = (v & !OUTER) as usize;
-                        sc.used[o] = true;
-                        let link = if sc.outer[o].1 == NO_NEIGHBOR {
-                            Link::Boundary
-                        } else {
-                            Link::Outer(sc.outer[o].1, sc.outer[o].2)
-                        };
-                        sc.links.push((k as u16, i as u8, link));
-                        sc.table.vals[slot] = CONSUMED;
-                    }
-                }
-            }
-        }
-        for f in 0..sc.faces.len() {
-            let (key, k, i) = sc.faces[f];
-            if sc.table.get(key) == Some(CONSUMED) {
-                continue;
-            }
-            if !has_boundary {
-                return Err(Self::inconsistent(
-                    origin,
-                    &format!("step {step} leaves face {:?} unmatched", unpack(key)),
-                ));
-            }
-            sc.links.push((k, i, Link::Boundary));
-        }
-        if (0..sc.outer.len()).any(|o| !sc.used[o] && sc.outer[o].1 != NO_NEIGHBOR) {
-            return Err(Self::inconsistent(
-                origin,
-                "the cavity's outer faces are not covered",
-            ));
+        let fresh = new
+            .iter()
+            .filter(|n| matches!(n.storage, Storage::Fresh(_)))
+            .count();
+        if self.tets.len() + fresh.saturating_sub(self.free_tets.len()) > MAX_TETS {
+            return Err(RefineError::TooManyTets);
         }
         // Commit: free the slots not reused, assign slots, copy fields, link.
         let nf = self.tet_fields.len();
@@ -1176,15 +1177,237 @@ impl RefinableMesh {
         for &(k, i, link) in &sc.links {
             let me = sc.slot[k as usize];
             self.neighbors[me as usize][i as usize] = match link {
-                Link::Inner(other) => sc.slot[other as usize],
+                Link::Inner(other, j) => 4 * sc.slot[other as usize] + u32::from(j),
                 Link::Outer(other, j) => {
-                    self.neighbors[other as usize][j as usize] = me;
-                    other
+                    self.neighbors[other as usize][j as usize] = 4 * me + u32::from(i);
+                    4 * other + u32::from(j)
                 }
                 Link::Boundary => NO_NEIGHBOR,
             };
         }
         Ok(())
+    }
+
+    /// Links the faces of the new tetrahedra of a replacement to each other and to the
+    /// outside by matching their vertex sets, and checks that they fill the cavity: writes
+    /// `sc.links`.
+    fn link_matched(
+        &self,
+        sc: &mut Scratch,
+        step: char,
+        origin: u32,
+        old: &[u32],
+        new: &[NewTet],
+    ) -> Result<()> {
+        // Outer faces of the cavity, what lies across them and the face it is there.
+        sc.outer.clear();
+        for &t in old {
+            let (v, row) = (self.tets[t as usize], self.neighbors[t as usize]);
+            for (i, &h) in row.iter().enumerate() {
+                if h == NO_NEIGHBOR {
+                    sc.outer.push((face_key(&v, i), NO_NEIGHBOR, 0));
+                } else if !old.contains(&(h >> 2)) {
+                    sc.outer.push((face_key(&v, i), h >> 2, (h & 3) as u8));
+                }
+            }
+        }
+        let has_boundary = sc.outer.iter().any(|o| o.1 == NO_NEIGHBOR);
+        // Match faces through a small open-addressing table: outer faces first, then the
+        // faces of the new tetrahedra; a new face meets its twin (an inner face) or an outer
+        // face, and what is left over is a re-triangulated boundary face (B*, D*).
+        let entries = sc.outer.len() + 4 * new.len();
+        sc.table.begin(2 * entries);
+        for (o, entry) in sc.outer.iter().enumerate() {
+            sc.table.find_or_insert(entry.0, OUTER | o as u32);
+        }
+        sc.links.clear();
+        sc.used.clear();
+        sc.used.resize(sc.outer.len(), false);
+        sc.faces.clear();
+        for (k, n) in new.iter().enumerate() {
+            for i in 0..4 {
+                let key = face_key(&n.vertices, i);
+                let (slot, found) = sc.table.find_or_insert(key, NEW_FACE | (4 * k + i) as u32);
+                match found {
+                    None => sc.faces.push((slot as u32, k as u16, i as u8)),
+                    Some(CONSUMED) => {
+                        return Err(Self::inconsistent(origin, "a face occurs three times"));
+                    }
+                    Some(v) if v & NEW_FACE != 0 => {
+                        let other = v & !NEW_FACE;
+                        let (ok, oi) = ((other / 4) as u16, (other % 4) as u8);
+                        sc.links.push((k as u16, i as u8, Link::Inner(ok, oi)));
+                        sc.links.push((ok, oi, Link::Inner(k as u16, i as u8)));
+                        sc.table.vals[slot] = CONSUMED;
+                    }
+                    Some(v) => {
+                        let o = (v & !OUTER) as usize;
+                        sc.used[o] = true;
+                        let link = if sc.outer[o].1 == NO_NEIGHBOR {
+                            Link::Boundary
+                        } else {
+                            Link::Outer(sc.outer[o].1, sc.outer[o].2)
+                        };
+                        sc.links.push((k as u16, i as u8, link));
+                        sc.table.vals[slot] = CONSUMED;
+                    }
+                }
+            }
+        }
+        for f in 0..sc.faces.len() {
+            let (slot, k, i) = sc.faces[f];
+            if sc.table.vals[slot as usize] == CONSUMED {
+                continue;
+            }
+            if !has_boundary {
+                let key = sc.table.keys[slot as usize];
+                return Err(Self::inconsistent(
+                    origin,
+                    &format!("step {step} leaves face {:?} unmatched", unpack(key)),
+                ));
+            }
+            sc.links.push((k, i, Link::Boundary));
+        }
+        if (0..sc.outer.len()).any(|o| !sc.used[o] && sc.outer[o].1 != NO_NEIGHBOR) {
+            return Err(Self::inconsistent(
+                origin,
+                "the cavity's outer faces are not covered",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Links the faces of a 2-3 or 3-2 flip without matching them: in a flip the vertex sets
+    /// say where every face goes. Two thirds of a cycle's operations are flips (B, D, E and
+    /// the reversals of B, D and E). Returns false, with `links` unspecified, when `old` and
+    /// `new` are not a flip (including any inconsistency), so that the general matching of
+    /// [`RefinableMesh::replace_with`] handles them and reports what is wrong.
+    ///
+    /// 2-3: `old = [X, Y]` share the triangle T, with apices `p` of X and `q` of Y; each new
+    /// tetrahedron is `{p, q} ∪ e` for an edge `e` of T, missing the vertex `z` of T. Its face
+    /// opposite `p` is Y's face opposite `z`, the face opposite `q` is X's face opposite `z`,
+    /// and the face opposite a vertex `x` of `e` is shared with the new tetrahedron that
+    /// misses `x`, where it lies opposite `z`.
+    ///
+    /// 3-2: `old` are the three tetrahedra around the edge `{p, q}`, the new ones `T ∪ {p}` and
+    /// `T ∪ {q}` for the triangle T of the other vertices. The face of `T ∪ {s}` opposite `s`
+    /// is shared with the other new one (opposite its apex); the face opposite `x` in T is the
+    /// face, opposite the other apex, of the old tetrahedron that misses `x`.
+    fn link_flip(&self, links: &mut Vec<(u16, u8, Link)>, old: &[u32], new: &[NewTet]) -> bool {
+        let outer = |t: u32, j: usize| {
+            let h = self.neighbors[t as usize][j];
+            if h == NO_NEIGHBOR {
+                Link::Boundary
+            } else {
+                Link::Outer(h >> 2, (h & 3) as u8)
+            }
+        };
+        links.clear();
+        match (old.len(), new.len()) {
+            (2, 3) => {
+                let (x, y) = (old[0], old[1]);
+                let (xv, yv) = (self.tets[x as usize], self.tets[y as usize]);
+                let (Some(ip), Some(iq)) = (
+                    only_one(|i| !yv.contains(&xv[i])),
+                    only_one(|i| !xv.contains(&yv[i])),
+                ) else {
+                    return false;
+                };
+                let (p, q) = (xv[ip], yv[iq]);
+                if self.neighbors[x as usize][ip] >> 2 != y
+                    || self.neighbors[y as usize][iq] >> 2 != x
+                {
+                    return false;
+                }
+                // z of each new tetrahedron: the vertex of T it misses.
+                let mut z = [0u32; 3];
+                let mut seen = 0u8;
+                for (k, n) in new.iter().enumerate() {
+                    let v = n.vertices;
+                    let Some(iz) = only_one(|i| i != ip && !v.contains(&xv[i])) else {
+                        return false;
+                    };
+                    if !v.contains(&p) || !v.contains(&q) || seen & (1 << iz) != 0 {
+                        return false;
+                    }
+                    seen |= 1 << iz;
+                    z[k] = xv[iz];
+                }
+                for (k, n) in new.iter().enumerate() {
+                    for (i, &v) in n.vertices.iter().enumerate() {
+                        let link = if v == p {
+                            outer(y, position(yv, z[k]))
+                        } else if v == q {
+                            outer(x, position(xv, z[k]))
+                        } else {
+                            let m = position_in(&z, v);
+                            Link::Inner(m as u16, position(new[m].vertices, z[k]) as u8)
+                        };
+                        links.push((k as u16, i as u8, link));
+                    }
+                }
+                true
+            }
+            (3, 2) => {
+                let ov = [0, 1, 2].map(|o| self.tets[old[o] as usize]);
+                // p and q: the vertices of the first old tetrahedron in all three.
+                let mut edge = [0u32; 2];
+                let mut n_edge = 0;
+                for &v in &ov[0] {
+                    if ov[1].contains(&v) && ov[2].contains(&v) {
+                        if n_edge == 2 {
+                            return false;
+                        }
+                        edge[n_edge] = v;
+                        n_edge += 1;
+                    }
+                }
+                if n_edge != 2 {
+                    return false;
+                }
+                let apex = |n: &NewTet| {
+                    let (a, b) = (n.vertices.contains(&edge[0]), n.vertices.contains(&edge[1]));
+                    match (a, b) {
+                        (true, false) => Some(0),
+                        (false, true) => Some(1),
+                        _ => None,
+                    }
+                };
+                let (Some(s0), Some(s1)) = (apex(&new[0]), apex(&new[1])) else {
+                    return false;
+                };
+                if s0 == s1 {
+                    return false;
+                }
+                for (k, n) in new.iter().enumerate() {
+                    let s = if k == 0 { s0 } else { s1 };
+                    let other = edge[1 - s];
+                    for (i, &v) in n.vertices.iter().enumerate() {
+                        let link = if v == edge[s] {
+                            let m = new[1 - k].vertices;
+                            if m.contains(&v)
+                                || !n.vertices.iter().all(|&u| u == v || m.contains(&u))
+                            {
+                                return false;
+                            }
+                            Link::Inner(1 - k as u16, position(m, other) as u8)
+                        } else {
+                            // The old tetrahedron that misses v (it has the other three).
+                            let Some(o) = only_one(|o| o < 3 && !ov[o].contains(&v)) else {
+                                return false;
+                            };
+                            if !n.vertices.iter().all(|&u| u == v || ov[o].contains(&u)) {
+                                return false;
+                            }
+                            outer(old[o], position(ov[o], other))
+                        };
+                        links.push((k as u16, i as u8, link));
+                    }
+                }
+                true
+            }
+            _ => false,
+        }
     }
 
     /// Orders `v` positively by swapping slots `a` and `b` if needed.
@@ -1404,11 +1627,17 @@ impl RefinableMesh {
 
     /// Step C: trisection of the original edge (slots 2, 3) of a state-2 tetrahedron.
     fn step_c(&mut self, t: u32) -> Result<()> {
+        let mut buf = std::mem::take(&mut self.buffers);
+        let result = self.step_c_with(t, &mut buf.ring, &mut buf.new);
+        self.buffers = buf;
+        result
+    }
+
+    fn step_c_with(&mut self, t: u32, ring: &mut Vec<u32>, new: &mut Vec<NewTet>) -> Result<()> {
         let g = self.generation(t);
         let [_, _, a, b] = self.tets[t as usize];
-        let mut ring = Vec::new();
         loop {
-            self.edge_ring(t, a, b, &mut ring)?;
+            self.edge_ring(t, a, b, ring)?;
             match ring.iter().find(|&&r| self.generation(r) != g) {
                 Some(&r) if self.generation(r) < g => self.advance(r)?,
                 Some(_) => {
@@ -1423,8 +1652,8 @@ impl RefinableMesh {
         let k = g / 5;
         let pa = self.new_vertex([a, b], [2.0 / 3.0, 1.0 / 3.0]);
         let pb = self.new_vertex([a, b], [1.0 / 3.0, 2.0 / 3.0]);
-        let mut new = Vec::with_capacity(3 * ring.len());
-        for &r in &ring {
+        new.clear();
+        for &r in ring.iter() {
             let [u, w, e2, e3] = self.tets[r as usize];
             let (n2, n3) = if e2 == a && e3 == b {
                 (pa, pb)
@@ -1452,7 +1681,7 @@ impl RefinableMesh {
                 state: end,
             });
         }
-        self.replace('C', t, &ring, &new).inspect_err(|_| {
+        self.replace('C', t, ring, new).inspect_err(|_| {
             self.delete_vertex(pa);
             self.delete_vertex(pb);
         })
@@ -1539,11 +1768,17 @@ impl RefinableMesh {
 
     /// Step E: 3-2 flip of the three state-4 tetrahedra around the edge `[a, c]`.
     fn step_e(&mut self, t: u32) -> Result<()> {
+        let mut buf = std::mem::take(&mut self.buffers);
+        let result = self.step_e_with(t, &mut buf.ring);
+        self.buffers = buf;
+        result
+    }
+
+    fn step_e_with(&mut self, t: u32, ring: &mut Vec<u32>) -> Result<()> {
         let g = self.generation(t);
         let [a, c, _, _] = self.tets[t as usize];
-        let mut ring = Vec::new();
         loop {
-            let closed = self.edge_ring(t, a, c, &mut ring)?;
+            let closed = self.edge_ring(t, a, c, ring)?;
             match ring.iter().find(|&&r| self.generation(r) != g) {
                 Some(&r) if self.generation(r) < g => self.advance(r)?,
                 Some(_) => {
@@ -1561,7 +1796,7 @@ impl RefinableMesh {
                 }
             }
         }
-        for &r in &ring {
+        for &r in ring.iter() {
             let v = self.tets[r as usize];
             if v[0] != a || v[1] != c {
                 return Err(Self::inconsistent(
@@ -1570,7 +1805,7 @@ impl RefinableMesh {
                 ));
             }
         }
-        let pts = self.triangle_of(&ring, "E")?;
+        let pts = self.triangle_of(ring, "E")?;
         let k = g / 5;
         let next = 5 * (k + 1);
         let new = [
@@ -1585,7 +1820,7 @@ impl RefinableMesh {
                 state: self.states[ring[1] as usize].step(next, k, 0, TAG_E),
             },
         ];
-        self.replace('E', t, &ring, &new)
+        self.replace('E', t, ring, &new)
     }
 
     // ----- reversal ------------------------------------------------------------------------
@@ -1713,7 +1948,12 @@ impl RefinableMesh {
         let face = self.triangle_of(&group, "B reversal")?;
         let k = g / 5;
         let boundary = group.iter().any(|&s| self.nbr(s, 0) == NO_NEIGHBOR);
-        let mut restored = Vec::with_capacity(2);
+        let mut restored = [NewTet {
+            vertices: [0; 4],
+            storage: Storage::Reuse(t),
+            state: RefinementState::default(),
+        }; 2];
+        let mut count = 0;
         for &s in &group {
             if self.bits(s, k) & TAG_B != 0 {
                 continue;
@@ -1728,19 +1968,26 @@ impl RefinableMesh {
                 1 => (v[3], z, v[2]),
                 _ => (z, v[2], v[3]),
             };
-            restored.push(NewTet {
+            if count == 2 {
+                return Err(Self::inconsistent(
+                    t,
+                    "B reversal: wrong number of tagged tetrahedra",
+                ));
+            }
+            restored[count] = NewTet {
                 vertices: [v[0], x1, x2, x3],
                 storage: Storage::Reuse(s),
                 state: self.states[s as usize].step(g - 1, k, 0, ROT_MASK | TAG_B),
-            });
+            };
+            count += 1;
         }
-        if restored.len() != if boundary { 1 } else { 2 } {
+        if count != if boundary { 1 } else { 2 } {
             return Err(Self::inconsistent(
                 t,
                 "B reversal: wrong number of tagged tetrahedra",
             ));
         }
-        self.replace('b', t, &group, &restored)?;
+        self.replace('b', t, &group, &restored[..count])?;
         if boundary {
             self.delete_vertex(w);
         }
@@ -1749,16 +1996,23 @@ impl RefinableMesh {
 
     /// Reverses C from the middle tetrahedron `m` of a trisected edge.
     fn undo_c(&mut self, m: u32) -> Result<()> {
+        let mut buf = std::mem::take(&mut self.buffers);
+        let result = self.undo_c_with(m, &mut buf);
+        self.buffers = buf;
+        result
+    }
+
+    fn undo_c_with(&mut self, m: u32, buf: &mut StepBuffers) -> Result<()> {
         let g0 = self.generation(m);
         let [_, _, p, q] = self.tets[m as usize];
-        let mut ring = Vec::new();
+        let ring = &mut buf.ring;
         'settle: loop {
-            self.edge_ring(m, p, q, &mut ring)?;
+            self.edge_ring(m, p, q, ring)?;
             if let Some(&r) = ring.iter().find(|&&r| self.generation(r) > g0) {
                 self.retreat(r)?;
                 continue;
             }
-            for &r in &ring {
+            for &r in ring.iter() {
                 for f in [2, 3] {
                     let n = self.nbr(r, f);
                     if n != NO_NEIGHBOR && self.generation(n) > g0 - 2 {
@@ -1770,9 +2024,10 @@ impl RefinableMesh {
             break;
         }
         let k = g0 / 5 - 1;
-        let mut old = ring.clone();
-        let mut new = Vec::with_capacity(ring.len());
-        for &r in &ring {
+        let (old, new) = (&mut buf.old, &mut buf.new);
+        old.clone_from(ring);
+        new.clear();
+        for &r in ring.iter() {
             let v = self.tets[r as usize];
             if self.generation(r) != g0 || self.bits(r, k) & TAG_C == 0 {
                 return Err(Self::inconsistent(
@@ -1800,7 +2055,7 @@ impl RefinableMesh {
                 state: self.states[r as usize].step(5 * k + 2, k, 0, TAG_C),
             });
         }
-        self.replace('c', m, &old, &new)?;
+        self.replace('c', m, old, new)?;
         self.delete_vertex(p);
         self.delete_vertex(q);
         Ok(())
