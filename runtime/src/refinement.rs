@@ -255,8 +255,7 @@ struct Scratch {
 }
 
 /// Reusable lists of the steps with cavities of varying size (C, E and the reversal of C),
-/// taken out of the mesh for the duration of a step: a step that recursively refines or
-/// coarsens a neighbour finds them empty and allocates its own.
+/// taken from the mesh's pool for the duration of a step.
 #[derive(Debug, Clone, Default)]
 struct StepBuffers {
     ring: Vec<u32>,
@@ -359,7 +358,9 @@ pub struct RefinableMesh {
     tet_fields: Vec<Vec<f64>>,
     /// Boxed so that taking it out for a replacement moves a pointer, not the buffers.
     scratch: Option<Box<Scratch>>,
-    buffers: StepBuffers,
+    /// A pool of step buffers, one per level of steps nested in a step (a lagging neighbour
+    /// refined or coarsened on a step's behalf).
+    buffers: Vec<StepBuffers>,
     /// Target generation of the cycle around a centroid during [`RefinableMesh::refine_cycle`].
     vertex_mark: Vec<u8>,
     /// Whether [`RefinableMesh::replace`] records the slots it writes in `written`.
@@ -500,7 +501,7 @@ impl RefinableMesh {
             vertex_fields: Vec::new(),
             tet_fields: Vec::new(),
             scratch: None,
-            buffers: StepBuffers::default(),
+            buffers: Vec::new(),
             vertex_mark: Vec::new(),
             recording: false,
             written: Vec::new(),
@@ -1627,9 +1628,9 @@ impl RefinableMesh {
 
     /// Step C: trisection of the original edge (slots 2, 3) of a state-2 tetrahedron.
     fn step_c(&mut self, t: u32) -> Result<()> {
-        let mut buf = std::mem::take(&mut self.buffers);
+        let mut buf = self.buffers.pop().unwrap_or_default();
         let result = self.step_c_with(t, &mut buf.ring, &mut buf.new);
-        self.buffers = buf;
+        self.buffers.push(buf);
         result
     }
 
@@ -1768,9 +1769,9 @@ impl RefinableMesh {
 
     /// Step E: 3-2 flip of the three state-4 tetrahedra around the edge `[a, c]`.
     fn step_e(&mut self, t: u32) -> Result<()> {
-        let mut buf = std::mem::take(&mut self.buffers);
+        let mut buf = self.buffers.pop().unwrap_or_default();
         let result = self.step_e_with(t, &mut buf.ring);
-        self.buffers = buf;
+        self.buffers.push(buf);
         result
     }
 
@@ -1996,9 +1997,9 @@ impl RefinableMesh {
 
     /// Reverses C from the middle tetrahedron `m` of a trisected edge.
     fn undo_c(&mut self, m: u32) -> Result<()> {
-        let mut buf = std::mem::take(&mut self.buffers);
+        let mut buf = self.buffers.pop().unwrap_or_default();
         let result = self.undo_c_with(m, &mut buf);
-        self.buffers = buf;
+        self.buffers.push(buf);
         result
     }
 
