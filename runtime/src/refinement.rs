@@ -387,6 +387,15 @@ fn unpack(key: u128) -> [u32; 3] {
     [(key >> 64) as u32, (key >> 32) as u32, key as u32]
 }
 
+/// The link across a face whose neighbour entry is `h`.
+fn outer_link(h: u32) -> Link {
+    if h == NO_NEIGHBOR {
+        Link::Boundary
+    } else {
+        Link::Outer(h >> 2, (h & 3) as u8)
+    }
+}
+
 /// The single `i` in `0..4` with `pred(i)`, if exactly one.
 fn only_one(pred: impl Fn(usize) -> bool) -> Option<usize> {
     let mut found = None;
@@ -1093,12 +1102,16 @@ impl RefinableMesh {
                 }
             }
         }
-        let flipped = self.link_flip(&mut sc.links, old, new);
+        let flipped = if step == 'C' {
+            self.link_trisection(&mut sc.links, old, new)
+        } else {
+            self.link_flip(&mut sc.links, old, new)
+        };
         if !flipped {
             self.link_matched(sc, step, origin, old, new)?;
         }
-        // Unit tests (the proptest of random sequences among them) check every flip's links
-        // against the general matching.
+        // Unit tests (the proptest of random sequences among them) check every flip's and
+        // trisection's links against the general matching.
         #[cfg(test)]
         if flipped {
             let mut fast = sc.links.clone();
@@ -1409,6 +1422,88 @@ impl RefinableMesh {
             }
             _ => false,
         }
+    }
+
+    /// Links the faces of step C's trisection without matching them. `old` is the ring of
+    /// tetrahedra `r = [u, w, e2, e3]` around the edge `{e2, e3}`, and `new` holds for each, in
+    /// ring order, `[u, w, e2, n2]`, `[u, w, n2, n3]` and `[w, u, e3, n3]` (`n2` the trisection
+    /// point next to `e2`), as [`RefinableMesh::step_c`] writes them. The faces opposite `n2`
+    /// and `n3` are the old outer faces opposite `e3` and `e2`; the faces between the three
+    /// pieces are inner; the face opposite `u` (or `w`) is shared with the piece of the ring
+    /// neighbour across the old face opposite `u` (or `w`) that holds the same two points of
+    /// the edge, or lies on the boundary where the ring is open. Returns false when `old` and
+    /// `new` are not laid out so, leaving the case to the general matching.
+    fn link_trisection(
+        &self,
+        links: &mut Vec<(u16, u8, Link)>,
+        old: &[u32],
+        new: &[NewTet],
+    ) -> bool {
+        if new.len() != 3 * old.len() || old.len() > u16::MAX as usize / 3 {
+            return false;
+        }
+        for (idx, &r) in old.iter().enumerate() {
+            let [u, w, e2, e3] = self.tets[r as usize];
+            let [p0, p1, p2] = [0, 1, 2].map(|c| new[3 * idx + c].vertices);
+            let (n2, n3) = (p0[3], p1[3]);
+            if p0 != [u, w, e2, n2] || p1 != [u, w, n2, n3] || p2 != [w, u, e3, n3] {
+                return false;
+            }
+        }
+        links.clear();
+        for (idx, &r) in old.iter().enumerate() {
+            let rv = self.tets[r as usize];
+            let row = self.neighbors[r as usize];
+            for c in 0..3 {
+                let k = 3 * idx + c;
+                let nv = new[k].vertices;
+                for (i, &x) in nv.iter().enumerate() {
+                    let link = match (c, i) {
+                        // [u, w, e2, n2]: opposite n2 the old face opposite e3; opposite e2 the
+                        // middle piece (opposite its n3).
+                        (0, 3) => outer_link(row[3]),
+                        (0, 2) => Link::Inner(k as u16 + 1, 3),
+                        // [u, w, n2, n3]: the end pieces, each opposite its original vertex.
+                        (1, 3) => Link::Inner(k as u16 - 1, 2),
+                        (1, 2) => Link::Inner(k as u16 + 1, 2),
+                        // [w, u, e3, n3]: opposite n3 the old face opposite e2; opposite e3 the
+                        // middle piece (opposite its n2).
+                        (2, 3) => outer_link(row[2]),
+                        (2, 2) => Link::Inner(k as u16 - 1, 2),
+                        // Opposite u or w: across the old face opposite that vertex.
+                        _ => {
+                            let h = row[position(rv, x)];
+                            if h == NO_NEIGHBOR {
+                                Link::Boundary
+                            } else {
+                                let Some(other) = old.iter().position(|&t| t == h >> 2) else {
+                                    return false;
+                                };
+                                // The piece of the neighbour with the face's other three vertices.
+                                let Some((m, j)) = (0..3).find_map(|c2| {
+                                    let mv = new[3 * other + c2].vertices;
+                                    let mut missing = None;
+                                    for (j, &y) in mv.iter().enumerate() {
+                                        if y == x || !nv.contains(&y) {
+                                            if missing.is_some() {
+                                                return None;
+                                            }
+                                            missing = Some(j);
+                                        }
+                                    }
+                                    missing.map(|j| (3 * other + c2, j))
+                                }) else {
+                                    return false;
+                                };
+                                Link::Inner(m as u16, j as u8)
+                            }
+                        }
+                    };
+                    links.push((k as u16, i as u8, link));
+                }
+            }
+        }
+        true
     }
 
     /// Orders `v` positively by swapping slots `a` and `b` if needed.
