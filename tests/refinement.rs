@@ -4,7 +4,7 @@
 use seam_bake::tet_blocks::box_mesh;
 use seam_formats::tet_mesh::{self, TetMesh};
 use seam_formats::{Container, Manifest};
-use seam_runtime::refinement::{RefinableMesh, RefineError, TetId};
+use seam_runtime::refinement::{RefinableMesh, RefineError, RefinementState, TetId};
 use seam_runtime::tet_quality::{MeshQuality, mesh_quality};
 
 /// The beam of the refinement test: 10 × 2 × 2 cubes of five tetrahedra (99 vertices, 200
@@ -214,4 +214,84 @@ fn stuffed_meshes_refine_and_coarsen_back() {
         assert_eq!(m.canonical(), original, "{name}");
         assert_eq!(m.boundary_triangles(), boundary);
     }
+}
+
+/// Corrupted refinement words (as a hostile `tet-mesh` file may hold: the container checks
+/// only the generation's range) never make refinement or coarsening panic or hang, and leave
+/// a conforming mesh whatever they return. Before the nesting guard and the boundary check of
+/// the cycle's work list, such words overflowed the stack (two neighbours waiting on each
+/// other) and indexed with `NO_NEIGHBOR`.
+#[test]
+fn corrupted_state_words_fail_cleanly() {
+    use std::sync::mpsc;
+    use std::time::Duration;
+    let b = box_mesh([2, 2, 1], [2.0, 2.0, 1.0]).unwrap();
+    let mut m = RefinableMesh::new(b.positions, b.tets).unwrap();
+    let all: Vec<TetId> = m.tets().collect();
+    m.refine_cycle(&all).unwrap();
+    let some: Vec<TetId> = m.tets().step_by(7).collect();
+    m.refine(&some).unwrap();
+    let (p, t, states) = m.to_parts();
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let cases: usize = std::env::var("SEAM_CORRUPTION_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300);
+    let mut refused = 0;
+    for case in 0..cases {
+        let mut s = states.clone();
+        for _ in 0..1 + case % 5 {
+            let i = (next() % s.len() as u64) as usize;
+            if case % 3 == 0 {
+                // A whole random word (lock bit clear), generation in range.
+                s[i] = (next() & !(3 << 62) & !63) | (next() % 41);
+            } else {
+                s[i] ^= 1 << (next() % 62);
+                if s[i] & 63 > 40 {
+                    s[i] = (s[i] & !63) | (next() % 41);
+                }
+            }
+        }
+        let (p, t) = (p.clone(), t.clone());
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let states = s.into_iter().map(RefinementState).collect();
+            let outcome = RefinableMesh::with_states(p, t, states).map(|mut m| {
+                let mut errors = 0;
+                let mut checks = Vec::new();
+                errors += usize::from(m.coarsen_all().is_err());
+                checks.push(m.check());
+                let ids: Vec<TetId> = m.tets().collect();
+                errors += usize::from(m.refine_cycle(&ids).is_err());
+                checks.push(m.check());
+                let ids: Vec<TetId> = m.tets().step_by(3).collect();
+                errors += usize::from(m.refine(&ids).is_err());
+                checks.push(m.check());
+                let ids: Vec<TetId> = m.tets().collect();
+                errors += usize::from(m.coarsen_cycle(&ids).is_err());
+                checks.push(m.check());
+                (errors, checks)
+            });
+            let _ = tx.send(outcome);
+        });
+        match rx.recv_timeout(Duration::from_secs(20)) {
+            Ok(Ok((errors, checks))) => {
+                refused += errors;
+                for c in checks {
+                    assert!(c.is_ok(), "case {case}: {c:?}");
+                }
+            }
+            Ok(Err(_)) => refused += 1,
+            Err(mpsc::RecvTimeoutError::Timeout) => panic!("case {case} hangs"),
+            Err(mpsc::RecvTimeoutError::Disconnected) => panic!("case {case} panicked"),
+        }
+    }
+    println!("{refused} refused operations over {cases} corrupted meshes");
+    assert!(refused > 0, "the corruptions were never noticed");
 }

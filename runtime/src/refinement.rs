@@ -366,7 +366,14 @@ pub struct RefinableMesh {
     /// Whether [`RefinableMesh::replace`] records the slots it writes in `written`.
     recording: bool,
     written: Vec<u32>,
+    /// Steps and reversals in progress (see [`RefinableMesh::advance`]).
+    depth: u32,
 }
+
+/// The deepest nesting of steps and reversals; beyond it a step is refused as inconsistent.
+/// Consistent meshes stay far below it (at most 5 levels in five graded cycles of a 10 × 4 × 4
+/// box, 54 million tetrahedra).
+const MAX_NESTING: u32 = 256;
 
 /// The vertex set of face `i` of `t` packed in one integer (sorted indices), for matching.
 fn face_key(t: &[u32; 4], i: usize) -> u128 {
@@ -514,6 +521,7 @@ impl RefinableMesh {
             vertex_mark: Vec::new(),
             recording: false,
             written: Vec::new(),
+            depth: 0,
         })
     }
 
@@ -843,7 +851,8 @@ impl RefinableMesh {
         self.recording = true;
         let mut result = Ok(());
         while let Some(t) = work.pop() {
-            if !self.tet_live[t as usize] {
+            // Dead slots, and `NO_NEIGHBOR` from a centroid on the boundary of a corrupted mesh.
+            if self.generation_of(t).is_none() {
                 continue;
             }
             let g = self.generation(t);
@@ -1593,7 +1602,27 @@ impl RefinableMesh {
 
     // ----- steps A–E -----------------------------------------------------------------------
 
+    /// One step of `t`, counting the nesting: steps refine lagging neighbours (and reversals
+    /// coarsen neighbours ahead) recursively, which a consistent mesh bounds by the grading of
+    /// its generations, while corrupted state words can make two neighbours wait on each other.
     fn advance(&mut self, t: u32) -> Result<()> {
+        self.nested(t, Self::advance_step)
+    }
+
+    fn nested(&mut self, t: u32, op: fn(&mut Self, u32) -> Result<()>) -> Result<()> {
+        if self.depth >= MAX_NESTING {
+            return Err(Self::inconsistent(
+                t,
+                "steps nest too deep (neighbours wait on each other)",
+            ));
+        }
+        self.depth += 1;
+        let result = op(self, t);
+        self.depth -= 1;
+        result
+    }
+
+    fn advance_step(&mut self, t: u32) -> Result<()> {
         self.live(t)?;
         let s = self.states[t as usize];
         if s.locked() {
@@ -1934,6 +1963,10 @@ impl RefinableMesh {
     }
 
     fn retreat(&mut self, t: u32) -> Result<()> {
+        self.nested(t, Self::retreat_step)
+    }
+
+    fn retreat_step(&mut self, t: u32) -> Result<()> {
         self.live(t)?;
         let s = self.states[t as usize];
         if s.locked() {
