@@ -216,6 +216,25 @@ fn stuffed_meshes_refine_and_coarsen_back() {
     }
 }
 
+/// Two solids touching along an edge only: step C would trisect one fan of the edge and leave
+/// hanging vertices on the other, so the mesh is refused at construction.
+#[test]
+fn meshes_with_a_non_manifold_edge_are_refused() {
+    let p = vec![
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+        [0.0, -1.0, 0.0],
+        [0.0, 0.0, -1.0],
+    ];
+    // [0, 1, 2, 3] and [0, 1, 4, 5] share only the edge [0, 1].
+    let err = RefinableMesh::new(p.clone(), vec![[0, 1, 2, 3], [0, 1, 4, 5]]).unwrap_err();
+    assert!(err.to_string().contains("the edge [0, 1]"), "{err}");
+    // Each alone is fine.
+    RefinableMesh::new(p, vec![[0, 1, 2, 3]]).unwrap();
+}
+
 /// Corrupted refinement words (as a hostile `tet-mesh` file may hold: the container checks
 /// only the generation's range) never make refinement or coarsening panic or hang, and leave
 /// a conforming mesh whatever they return. Before the nesting guard and the boundary check of
@@ -243,14 +262,18 @@ fn corrupted_state_words_fail_cleanly() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(300);
-    let mut refused = 0;
+    let (mut refused, mut rejected) = (0, 0);
     for case in 0..cases {
         let mut s = states.clone();
         for _ in 0..1 + case % 5 {
             let i = (next() % s.len() as u64) as usize;
             if case % 3 == 0 {
-                // A whole random word (lock bit clear), generation in range.
-                s[i] = (next() & !(3 << 62) & !63) | (next() % 41);
+                // A whole random word: generation to 63 (beyond 40 refused at construction),
+                // the lock bit now and then.
+                s[i] = next() & !(1 << 63);
+                if case % 2 == 0 {
+                    s[i] &= !(1 << 62);
+                }
             } else {
                 s[i] ^= 1 << (next() % 62);
                 if s[i] & 63 > 40 {
@@ -287,11 +310,21 @@ fn corrupted_state_words_fail_cleanly() {
                     assert!(c.is_ok(), "case {case}: {c:?}");
                 }
             }
-            Ok(Err(_)) => refused += 1,
+            Ok(Err(e)) => {
+                assert!(matches!(e, RefineError::InvalidMesh(_)), "case {case}: {e}");
+                rejected += 1;
+            }
             Err(mpsc::RecvTimeoutError::Timeout) => panic!("case {case} hangs"),
             Err(mpsc::RecvTimeoutError::Disconnected) => panic!("case {case} panicked"),
         }
     }
-    println!("{refused} refused operations over {cases} corrupted meshes");
-    assert!(refused > 0, "the corruptions were never noticed");
+    println!(
+        "{cases} corrupted meshes: {rejected} refused at construction, {refused} refused operations in the others"
+    );
+    // Words beyond generation 40 (a third of the whole-word cases) are refused at construction,
+    // and most of the other corruptions are noticed by some operation.
+    assert!(
+        rejected > 0 && refused > cases / 2,
+        "{rejected} / {refused}"
+    );
 }

@@ -85,7 +85,8 @@ pub struct FieldId(pub usize);
 pub const MAX_CYCLES: u32 = 8;
 
 /// The most tetrahedron slots a [`RefinableMesh`] holds (face links pack a slot and a face
-/// index in 32 bits).
+/// index in 32 bits; slot `2^30 - 1` is never used, so `NO_NEIGHBOR >> 2` names no
+/// tetrahedron).
 pub const MAX_TETS: usize = (1 << 30) - 1;
 
 const GEN_MASK: u64 = 0x3f;
@@ -443,7 +444,11 @@ impl RefinableMesh {
         RefinableMesh::with_states(positions, tets, states)
     }
 
-    /// A mesh with the given refinement states (as stored in a `tet-mesh` asset).
+    /// A mesh with the given refinement states (as stored in a `tet-mesh` asset). Refuses
+    /// with [`RefineError::InvalidMesh`] tetrahedra with repeated or out-of-range vertices,
+    /// negative orientation, faces shared by more than two tetrahedra, edges whose tetrahedra
+    /// form more than one fan, and generations beyond [`MAX_CYCLES`] cycles. The other bits of
+    /// the state words are checked when a step reads them ([`RefineError::Inconsistent`]).
     pub fn with_states(
         positions: Vec<[f64; 3]>,
         tets: Vec<[u32; 4]>,
@@ -454,6 +459,13 @@ impl RefinableMesh {
                 "{} refinement states for {} tetrahedra",
                 states.len(),
                 tets.len()
+            )));
+        }
+        if let Some(t) = states.iter().position(|s| s.generation() > 5 * MAX_CYCLES) {
+            return Err(RefineError::InvalidMesh(format!(
+                "tetrahedron {t} has generation {} (at most {})",
+                states[t].generation(),
+                5 * MAX_CYCLES
             )));
         }
         let nv = positions.len();
@@ -501,7 +513,7 @@ impl RefinableMesh {
             .rev()
             .filter(|&v| !vertex_live[v as usize])
             .collect();
-        Ok(RefinableMesh {
+        RefinableMesh {
             positions,
             vertex_live,
             free_vertices,
@@ -522,11 +534,39 @@ impl RefinableMesh {
             recording: false,
             written: Vec::new(),
             depth: 0,
-        })
+        }
+        .edge_manifold()
     }
 
-    /// A mutable copy of a mapped `tet-mesh` asset: positions, tetrahedra, adjacency and
-    /// refinement states are copied (the asset stays mapped read-only).
+    /// Refuses a mesh with an edge whose tetrahedra do not form one fan through shared faces
+    /// (two solids touching along an edge): step C would trisect only one fan's tetrahedra
+    /// there and leave hanging vertices on the other's edge.
+    fn edge_manifold(self) -> Result<RefinableMesh> {
+        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::new();
+        for (t, r) in self.tets.iter().enumerate() {
+            for [i, j] in crate::tet_quality::EDGES {
+                let (a, b) = (r[i].min(r[j]), r[i].max(r[j]));
+                edges.entry((a, b)).or_insert((t as u32, 0)).1 += 1;
+            }
+        }
+        let mut ring = Vec::new();
+        for (&(a, b), &(t, count)) in &edges {
+            self.edge_ring(t, a, b, &mut ring)?;
+            if ring.len() != count as usize {
+                return Err(RefineError::InvalidMesh(format!(
+                    "the edge [{a}, {b}] has {count} tetrahedra but only {} of them form a fan \
+                     through shared faces",
+                    ring.len()
+                )));
+            }
+        }
+        Ok(self)
+    }
+
+    /// A mutable copy of a mapped `tet-mesh` asset: positions, tetrahedra and refinement states
+    /// are copied and the adjacency rebuilt from the tetrahedra (the container checked that the
+    /// asset's equals it), as in [`RefinableMesh::with_states`]; the asset stays mapped
+    /// read-only.
     pub fn from_asset(mesh: &seam_formats::tet_mesh::TetMesh<'_>) -> Result<RefinableMesh> {
         let states = mesh
             .refinement()
@@ -1095,6 +1135,10 @@ impl RefinableMesh {
         old: &[u32],
         new: &[NewTet],
     ) -> Result<()> {
+        // Links name new tetrahedra by u16 (an edge with more than 21,845 tetrahedra).
+        if new.len() > usize::from(u16::MAX) {
+            return Err(Self::inconsistent(origin, "the cavity is too large"));
+        }
         for &t in old {
             self.live(t)?;
             if self.states[t as usize].locked() {
@@ -1119,12 +1163,17 @@ impl RefinableMesh {
         if !flipped {
             self.link_matched(sc, step, origin, old, new)?;
         }
-        // Unit tests (the proptest of random sequences among them) check every flip's and
-        // trisection's links against the general matching.
-        #[cfg(test)]
+        // Debug builds (every test, the proptest of random sequences and the corrupted-state
+        // test among them) check every flip's and trisection's links against the general
+        // matching, which must accept them.
+        #[cfg(debug_assertions)]
         if flipped {
             let mut fast = sc.links.clone();
-            self.link_matched(sc, step, origin, old, new)?;
+            let matched = self.link_matched(sc, step, origin, old, new);
+            assert!(
+                matched.is_ok(),
+                "fast links accepted, matching refused: {matched:?}"
+            );
             let mut matched = sc.links.clone();
             fast.sort_by_key(|l| (l.0, l.1));
             matched.sort_by_key(|l| (l.0, l.1));
@@ -1303,8 +1352,8 @@ impl RefinableMesh {
     /// Links the faces of a 2-3 or 3-2 flip without matching them: in a flip the vertex sets
     /// say where every face goes. Two thirds of a cycle's operations are flips (B, D, E and
     /// the reversals of B, D and E). Returns false, with `links` unspecified, when `old` and
-    /// `new` are not a flip (including any inconsistency), so that the general matching of
-    /// [`RefinableMesh::replace_with`] handles them and reports what is wrong.
+    /// `new` are not laid out as a flip, so that [`RefinableMesh::link_matched`] handles them
+    /// and reports what is wrong.
     ///
     /// 2-3: `old = [X, Y]` share the triangle T, with apices `p` of X and `q` of Y; each new
     /// tetrahedron is `{p, q} ∪ e` for an edge `e` of T, missing the vertex `z` of T. Its face
@@ -1317,14 +1366,7 @@ impl RefinableMesh {
     /// is shared with the other new one (opposite its apex); the face opposite `x` in T is the
     /// face, opposite the other apex, of the old tetrahedron that misses `x`.
     fn link_flip(&self, links: &mut Vec<(u16, u8, Link)>, old: &[u32], new: &[NewTet]) -> bool {
-        let outer = |t: u32, j: usize| {
-            let h = self.neighbors[t as usize][j];
-            if h == NO_NEIGHBOR {
-                Link::Boundary
-            } else {
-                Link::Outer(h >> 2, (h & 3) as u8)
-            }
-        };
+        let outer = |t: u32, j: usize| outer_link(self.neighbors[t as usize][j]);
         links.clear();
         match (old.len(), new.len()) {
             (2, 3) => {
@@ -1396,6 +1438,17 @@ impl RefinableMesh {
                         _ => None,
                     }
                 };
+                let distinct = |v: [u32; 4]| {
+                    v[0] != v[1]
+                        && v[0] != v[2]
+                        && v[0] != v[3]
+                        && v[1] != v[2]
+                        && v[1] != v[3]
+                        && v[2] != v[3]
+                };
+                if !new.iter().all(|n| distinct(n.vertices)) {
+                    return false;
+                }
                 let (Some(s0), Some(s1)) = (apex(&new[0]), apex(&new[1])) else {
                     return false;
                 };
@@ -1449,6 +1502,10 @@ impl RefinableMesh {
         new: &[NewTet],
     ) -> bool {
         if new.len() != 3 * old.len() || old.len() > u16::MAX as usize / 3 {
+            return false;
+        }
+        // A ring names each tetrahedron once (the piece lookup below takes the first).
+        if old.iter().enumerate().any(|(i, t)| old[..i].contains(t)) {
             return false;
         }
         for (idx, &r) in old.iter().enumerate() {
@@ -1602,9 +1659,10 @@ impl RefinableMesh {
 
     // ----- steps A–E -----------------------------------------------------------------------
 
-    /// One step of `t`, counting the nesting: steps refine lagging neighbours (and reversals
-    /// coarsen neighbours ahead) recursively, which a consistent mesh bounds by the grading of
-    /// its generations, while corrupted state words can make two neighbours wait on each other.
+    /// One step of `t`, counting the nesting: steps refine lagging neighbours and reversals
+    /// coarsen neighbours ahead, recursively. Refinement nests at most about 41 levels (each
+    /// nested step is of a lower generation); with corrupted state words two reversals can wait
+    /// on each other without end, which the limit turns into an error.
     fn advance(&mut self, t: u32) -> Result<()> {
         self.nested(t, Self::advance_step)
     }
