@@ -418,14 +418,9 @@ fn only_one(pred: impl Fn(usize) -> bool) -> Option<usize> {
     found
 }
 
-/// The slot of `x` in `v` (0 if absent; callers have checked membership).
-fn position(v: [u32; 4], x: u32) -> usize {
+/// The index of `x` in `v` (0 if absent; callers have checked membership).
+fn position<const N: usize>(v: &[u32; N], x: u32) -> usize {
     v.iter().position(|&u| u == x).unwrap_or(0)
-}
-
-/// The index of `x` in `z` (0 if absent; callers have checked membership).
-fn position_in(z: &[u32; 3], x: u32) -> usize {
-    z.iter().position(|&u| u == x).unwrap_or(0)
 }
 
 /// `v > 0`, false for NaN.
@@ -490,23 +485,19 @@ impl RefinableMesh {
         if tets.len() > MAX_TETS {
             return Err(RefineError::TooManyTets);
         }
-        let (mut neighbors, _) = seam_formats::tet_mesh::face_adjacency(&tets)
+        let (adjacent, _) = seam_formats::tet_mesh::face_adjacency(&tets)
             .map_err(|e| RefineError::InvalidMesh(e.to_string()))?;
         // Tetrahedron indices to half-faces (`face_adjacency` is symmetric).
-        let back: Vec<[u32; 4]> = neighbors
+        let neighbors: Vec<[u32; 4]> = adjacent
             .iter()
             .enumerate()
             .map(|(t, row)| {
-                row.map(|n| match neighbors.get(n as usize) {
-                    Some(other) => {
-                        let j = other.iter().position(|&x| x as usize == t).unwrap_or(0);
-                        4 * n + j as u32
-                    }
+                row.map(|n| match adjacent.get(n as usize) {
+                    Some(other) => 4 * n + position(other, t as u32) as u32,
                     None => NO_NEIGHBOR,
                 })
             })
             .collect();
-        neighbors = back;
         let vertex_live: Vec<bool> = vertex_tet.iter().map(|&t| t != NO_NEIGHBOR).collect();
         let live_vertices = vertex_live.iter().filter(|&&l| l).count();
         let free_vertices = (0..nv as u32)
@@ -542,20 +533,24 @@ impl RefinableMesh {
     /// (two solids touching along an edge): step C would trisect only one fan's tetrahedra
     /// there and leave hanging vertices on the other's edge.
     fn edge_manifold(self) -> Result<RefinableMesh> {
-        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::new();
+        // Every edge with one of its tetrahedra, sorted: equal edges are adjacent, and the
+        // first offending edge is the same on every run.
+        let mut edges: Vec<(u32, u32, u32)> = Vec::with_capacity(6 * self.tets.len());
         for (t, r) in self.tets.iter().enumerate() {
             for [i, j] in crate::tet_quality::EDGES {
-                let (a, b) = (r[i].min(r[j]), r[i].max(r[j]));
-                edges.entry((a, b)).or_insert((t as u32, 0)).1 += 1;
+                edges.push((r[i].min(r[j]), r[i].max(r[j]), t as u32));
             }
         }
+        edges.sort_unstable();
         let mut ring = Vec::new();
-        for (&(a, b), &(t, count)) in &edges {
+        for run in edges.chunk_by(|x, y| (x.0, x.1) == (y.0, y.1)) {
+            let (a, b, t) = run[0];
             self.edge_ring(t, a, b, &mut ring)?;
-            if ring.len() != count as usize {
+            if ring.len() != run.len() {
                 return Err(RefineError::InvalidMesh(format!(
-                    "the edge [{a}, {b}] has {count} tetrahedra but only {} of them form a fan \
+                    "the edge [{a}, {b}] has {} tetrahedra but only {} of them form a fan \
                      through shared faces",
+                    run.len(),
                     ring.len()
                 )));
             }
@@ -1401,12 +1396,12 @@ impl RefinableMesh {
                 for (k, n) in new.iter().enumerate() {
                     for (i, &v) in n.vertices.iter().enumerate() {
                         let link = if v == p {
-                            outer(y, position(yv, z[k]))
+                            outer(y, position(&yv, z[k]))
                         } else if v == q {
-                            outer(x, position(xv, z[k]))
+                            outer(x, position(&xv, z[k]))
                         } else {
-                            let m = position_in(&z, v);
-                            Link::Inner(m as u16, position(new[m].vertices, z[k]) as u8)
+                            let m = position(&z, v);
+                            Link::Inner(m as u16, position(&new[m].vertices, z[k]) as u8)
                         };
                         links.push((k as u16, i as u8, link));
                     }
@@ -1466,7 +1461,7 @@ impl RefinableMesh {
                             {
                                 return false;
                             }
-                            Link::Inner(1 - k as u16, position(m, other) as u8)
+                            Link::Inner(1 - k as u16, position(&m, other) as u8)
                         } else {
                             // The old tetrahedron that misses v (it has the other three).
                             let Some(o) = only_one(|o| o < 3 && !ov[o].contains(&v)) else {
@@ -1475,7 +1470,7 @@ impl RefinableMesh {
                             if !n.vertices.iter().all(|&u| u == v || ov[o].contains(&u)) {
                                 return false;
                             }
-                            outer(old[o], position(ov[o], other))
+                            outer(old[o], position(&ov[o], other))
                         };
                         links.push((k as u16, i as u8, link));
                     }
@@ -1538,7 +1533,7 @@ impl RefinableMesh {
                         (2, 2) => Link::Inner(k as u16 - 1, 2),
                         // Opposite u or w: across the old face opposite that vertex.
                         _ => {
-                            let h = row[position(rv, x)];
+                            let h = row[position(&rv, x)];
                             if h == NO_NEIGHBOR {
                                 Link::Boundary
                             } else {
@@ -1665,6 +1660,17 @@ impl RefinableMesh {
     /// on each other without end, which the limit turns into an error.
     fn advance(&mut self, t: u32) -> Result<()> {
         self.nested(t, Self::advance_step)
+    }
+
+    /// Runs `op` with step buffers from the pool (a nested step takes another one).
+    fn with_buffers(
+        &mut self,
+        op: impl FnOnce(&mut Self, &mut StepBuffers) -> Result<()>,
+    ) -> Result<()> {
+        let mut buf = self.buffers.pop().unwrap_or_default();
+        let result = op(self, &mut buf);
+        self.buffers.push(buf);
+        result
     }
 
     fn nested(&mut self, t: u32, op: fn(&mut Self, u32) -> Result<()>) -> Result<()> {
@@ -1810,10 +1816,7 @@ impl RefinableMesh {
 
     /// Step C: trisection of the original edge (slots 2, 3) of a state-2 tetrahedron.
     fn step_c(&mut self, t: u32) -> Result<()> {
-        let mut buf = self.buffers.pop().unwrap_or_default();
-        let result = self.step_c_with(t, &mut buf.ring, &mut buf.new);
-        self.buffers.push(buf);
-        result
+        self.with_buffers(|m, b| m.step_c_with(t, &mut b.ring, &mut b.new))
     }
 
     fn step_c_with(&mut self, t: u32, ring: &mut Vec<u32>, new: &mut Vec<NewTet>) -> Result<()> {
@@ -1951,10 +1954,7 @@ impl RefinableMesh {
 
     /// Step E: 3-2 flip of the three state-4 tetrahedra around the edge `[a, c]`.
     fn step_e(&mut self, t: u32) -> Result<()> {
-        let mut buf = self.buffers.pop().unwrap_or_default();
-        let result = self.step_e_with(t, &mut buf.ring);
-        self.buffers.push(buf);
-        result
+        self.with_buffers(|m, b| m.step_e_with(t, &mut b.ring))
     }
 
     fn step_e_with(&mut self, t: u32, ring: &mut Vec<u32>) -> Result<()> {
@@ -2183,10 +2183,7 @@ impl RefinableMesh {
 
     /// Reverses C from the middle tetrahedron `m` of a trisected edge.
     fn undo_c(&mut self, m: u32) -> Result<()> {
-        let mut buf = self.buffers.pop().unwrap_or_default();
-        let result = self.undo_c_with(m, &mut buf);
-        self.buffers.push(buf);
-        result
+        self.with_buffers(|mesh, b| mesh.undo_c_with(m, b))
     }
 
     fn undo_c_with(&mut self, m: u32, buf: &mut StepBuffers) -> Result<()> {
