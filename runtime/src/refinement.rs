@@ -1160,7 +1160,10 @@ impl RefinableMesh {
         }
         // Debug builds (every test, the proptest of random sequences and the corrupted-state
         // test among them) check every flip's and trisection's links against the general
-        // matching, which must accept them.
+        // matching, which must accept them. Unreachable by any input: the fast paths accept
+        // only cavities whose vertex sets they have checked to be exactly a flip or a
+        // trisection ring, and for those each face has one partner, which both linkers find;
+        // a failure here is a bug in one of the linkers, not bad input.
         #[cfg(debug_assertions)]
         if flipped {
             let mut fast = sc.links.clone();
