@@ -4,8 +4,9 @@
 
 use nalgebra::Point3;
 use seam_bake::distance::{MeshDistance, SignMode};
-use seam_bake::hp_fit::{HpOptions, SignedDistance};
+use seam_bake::hp_fit::{ErrorEstimate, HpOptions, SignedDistance};
 use seam_bake::mesh::TriangleMesh;
+use seam_bake::quadrature::GaussLegendre;
 use seam_bake::sdf_bake::{self, Precision, SdfBakeError, SdfBakeOptions, uniform_points};
 use seam_bake::shapes::Shape;
 use seam_formats::{Aabb, Container};
@@ -87,6 +88,81 @@ fn analytic_shapes_meet_their_rms_tolerance() {
             shape.name()
         );
         assert!(max <= 25.0 * target, "{}: max {max}", shape.name());
+    }
+}
+
+#[test]
+fn the_residual_estimate_is_the_exact_l2_error_of_a_fit() {
+    // A cubic on one cell, fitted with degree 2 and not refined (the target is above the
+    // error): the residual estimate must equal ∫(Φ − field)², which a Gauss rule of 8 points
+    // per axis integrates exactly (degree 6) from the runtime's own evaluation of the field.
+    let f = |p: [f64; 3]| {
+        0.2 + p[0] * p[1] * p[2] - 0.7 * p[0].powi(3) + 0.4 * p[1] * p[1] * p[2] + p[2] * p[0]
+    };
+    let domain = Aabb::new([-0.3, 0.1, -1.0], [0.9, 0.6, 0.2]);
+    let o = HpOptions {
+        base_grid: [1, 1, 1],
+        estimate: ErrorEstimate::Residual,
+        tolerance: 1.0,
+        ..rms_options(1.0, &domain)
+    };
+    let (bytes, field) = hp_bytes(&f, domain, &o, Precision::F64);
+    assert_eq!(field.stats.iterations, 0);
+    let c = Container::from_bytes(&bytes).unwrap();
+    let sdf = HpSdfRef::new(&c).unwrap();
+    let g = GaussLegendre::new(8);
+    let ext = domain.extent();
+    let mut exact = 0.0;
+    for (k, wk) in g.nodes.iter().zip(&g.weights) {
+        for (j, wj) in g.nodes.iter().zip(&g.weights) {
+            for (i, wi) in g.nodes.iter().zip(&g.weights) {
+                let t = [*i, *j, *k];
+                let p = [0, 1, 2].map(|a| domain.min[a] + 0.5 * (t[a] + 1.0) * ext[a]);
+                let e = sdf.distance(&Point3::from(p)) - f(p);
+                exact += wi * wj * wk * e * e;
+            }
+        }
+    }
+    exact *= ext[0] * ext[1] * ext[2] / 8.0;
+    let est = field.stats.unweighted_error;
+    assert!(exact > 1e-4, "the cubic terms are an error: {exact}");
+    assert!(
+        (est - exact).abs() < 1e-10 * exact,
+        "estimate {est}, exact {exact}"
+    );
+}
+
+#[test]
+fn with_the_residual_estimate_the_rms_target_is_the_rms_error() {
+    // Eq. 5.6 estimates what the last degree added; the residual estimates the error itself,
+    // so the true RMS error of the field lands close to the target from either side.
+    let target = 1e-3;
+    for shape in [Shape::sphere(), Shape::torus(), Shape::capsule()] {
+        let b = shape.bounds();
+        let domain = Aabb::new(b.min.map(|v| v - 0.2), b.max.map(|v| v + 0.2));
+        let exact = |p: [f64; 3]| shape.distance(p);
+        let o = HpOptions {
+            estimate: ErrorEstimate::Residual,
+            alpha: 1.5,
+            ..rms_options(target, &domain)
+        };
+        let (bytes, field) = hp_bytes(&exact, domain, &o, Precision::F64);
+        let c = Container::from_bytes(&bytes).unwrap();
+        let sdf = HpSdfRef::new(&c).unwrap();
+        let (rms, _) = errors(&sdf, &exact, &domain, 20_000);
+        let ext = domain.extent();
+        let est = (field.stats.unweighted_error / (ext[0] * ext[1] * ext[2])).sqrt();
+        println!(
+            "{}: estimate {est:.3e}, true RMS {rms:.3e}, {} coefficients",
+            shape.name(),
+            field.coeffs.len()
+        );
+        assert!(est <= target * 1.0001, "{}: estimate {est}", shape.name());
+        assert!(
+            (0.6 * target..=1.2 * target).contains(&rms),
+            "{}: RMS {rms} for target {target}",
+            shape.name()
+        );
     }
 }
 
@@ -191,14 +267,19 @@ fn bakes_are_deterministic_across_thread_counts() {
             .num_threads(threads)
             .build()
             .unwrap();
-        // With the degree truncation of the command line's default.
-        let o = HpOptions {
-            truncation: 0.7,
-            ..rms_options(1e-3, &domain)
-        };
-        pool.install(|| hp_bytes(&exact, domain, &o, Precision::F64).0)
+        // With the degree truncation and the residual estimate of the command line's default,
+        // and with the thesis' estimate.
+        [ErrorEstimate::Residual, ErrorEstimate::TopShell].map(|estimate| {
+            let o = HpOptions {
+                truncation: 0.7,
+                estimate,
+                ..rms_options(1e-3, &domain)
+            };
+            pool.install(|| hp_bytes(&exact, domain, &o, Precision::F64).0)
+        })
     };
     let one = bake(1);
+    assert_ne!(one[0], one[1]);
     assert_eq!(one, bake(2));
     assert_eq!(one, bake(3));
 }

@@ -4,7 +4,8 @@
 //! Legendre basis of total degree ≤ p (Eq. 5.4): thanks to orthonormality the least-squares
 //! fit of Eq. 5.2/5.3 is the projection `c = ∫ P Φ` (Eq. 5.5), computed here with a
 //! tensor-product Gauss–Legendre rule and sum factorization. The error of a cell is estimated
-//! from its highest-degree coefficients (Eq. 5.6). A global priority queue refines the worst
+//! from its highest-degree coefficients (Eq. 5.6), or, with [`ErrorEstimate::Residual`], by
+//! the squared L2 residual of the fit itself. A global priority queue refines the worst
 //! cells first, choosing between a higher degree (p) and an octree split (h) with the
 //! criterion of Eq. 5.7–5.9, until the aggregate estimate falls below the tolerance τ.
 //!
@@ -104,6 +105,24 @@ impl QuadratureRule {
     }
 }
 
+/// How the error ε_e of a cell's fit is estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ErrorEstimate {
+    /// Eq. 5.6, the thesis: the energy of the fit's degree-p shell, `Σ_{|ρ|=p} c_ρ²`. It
+    /// measures how much the last degree added, a proxy for what is still missing: pessimistic
+    /// where the coefficients decay fast (smooth cells) and optimistic where they do not (cells
+    /// cut by a crease of the distance, where the error sits in all degrees).
+    #[default]
+    TopShell,
+    /// The squared L2 residual of the fit, `∫ (Φ − Σ c_ρ P_ρ)² = ∫ Φ² − Σ c_ρ²` (Parseval on the
+    /// orthonormal basis), with `∫ Φ²` by the cell's Gauss rule, which then has at least p + 2
+    /// points per axis so that it sees the next degree along every axis. It estimates the
+    /// fit's own error, so the aggregate is the squared L2 error of the field and an RMS
+    /// target means the RMS the field has. Pair it with α ≈ 1.5 (Eq. 5.8): α = 8 compensates
+    /// for the lag of Eq. 5.6, which this estimate does not have.
+    Residual,
+}
+
 /// Options of the construction (Algorithm 5.1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HpOptions {
@@ -117,12 +136,15 @@ pub struct HpOptions {
     pub max_degree: u32,
     /// Deepest octree level l_max.
     pub max_depth: u32,
-    /// Error scaling α of Eq. 5.8 (8 in the thesis).
+    /// Error scaling α of Eq. 5.8 (8 in the thesis, for [`ErrorEstimate::TopShell`]; about 1.5
+    /// suits [`ErrorEstimate::Residual`]).
     pub alpha: f64,
     /// Nearness weighting.
     pub nearness: Nearness,
     /// Quadrature points per axis as a function of the degree.
     pub quadrature: QuadratureRule,
+    /// How a cell's error is estimated.
+    pub estimate: ErrorEstimate,
     /// Cells refined per parallel step (fixed, so results do not depend on the thread count).
     pub batch_size: usize,
     /// Stop refining when the field would exceed this many coefficients.
@@ -164,11 +186,24 @@ impl Default for HpOptions {
             alpha: 8.0,
             nearness: Nearness::Polynomial { theta: 4.0 },
             quadrature: QuadratureRule::Extra(0),
+            estimate: ErrorEstimate::TopShell,
             batch_size: 64,
             max_coefficients: 200_000_000,
             recompute_every: 1000,
             stop_on: StopMeasure::Weighted,
             truncation: 1.0,
+        }
+    }
+}
+
+impl HpOptions {
+    /// Gauss–Legendre points per axis of a degree-`p` fit: the quadrature rule's, and at
+    /// least `p + 2` for [`ErrorEstimate::Residual`].
+    pub fn points(&self, p: u32) -> usize {
+        let n = self.quadrature.points(p);
+        match self.estimate {
+            ErrorEstimate::TopShell => n,
+            ErrorEstimate::Residual => n.max(p as usize + 2),
         }
     }
 }
@@ -367,6 +402,7 @@ struct Fitter<'a> {
     phi: &'a dyn SignedDistance,
     rules: Vec<Option<Rule>>,
     nearness: Nearness,
+    estimate: ErrorEstimate,
     diagonal: f64,
     evaluations: AtomicU64,
 }
@@ -374,6 +410,7 @@ struct Fitter<'a> {
 /// A quadrature rule with the weighted basis values `w_i φ_a(t_i)` precomputed.
 struct Rule {
     nodes: Vec<f64>,
+    weights: Vec<f64>,
     /// `table[a * n + i] = w_i φ_a(t_i)` for `a ≤ max degree`.
     table: Vec<f64>,
 }
@@ -444,8 +481,26 @@ impl Fitter<'_> {
             }
         }
         let volume = size[0] * size[1] * size[2];
-        // Eq. 5.6 in reference units: the energy of the top-degree shell.
-        let error = volume / 8.0 * degree_truncation::shell_energy(&coeffs, p as u32, p as u32);
+        let error = volume / 8.0
+            * match self.estimate {
+                // Eq. 5.6 in reference units: the energy of the top-degree shell.
+                ErrorEstimate::TopShell => {
+                    degree_truncation::shell_energy(&coeffs, p as u32, p as u32)
+                }
+                // ∫ Φ² − Σ ĉ² on the reference cube (the rule has ≥ p + 2 points per axis).
+                ErrorEstimate::Residual => {
+                    let mut energy = 0.0;
+                    for (k, &wk) in rule.weights.iter().enumerate() {
+                        for (j, &wj) in rule.weights.iter().enumerate() {
+                            let row = &f[(k * n + j) * n..(k * n + j + 1) * n];
+                            let s: f64 =
+                                row.iter().zip(&rule.weights).map(|(v, w)| w * v * v).sum();
+                            energy += wk * wj * s;
+                        }
+                    }
+                    (energy - coeffs.iter().map(|c| c * c).sum::<f64>()).max(0.0)
+                }
+            };
         let mean = coeffs.first().copied().unwrap_or(0.0) * NORM[0] * NORM[0] * NORM[0];
         Ok(Fit {
             coeffs,
@@ -517,11 +572,11 @@ pub fn build(
     let o = options;
     let e = domain.extent();
     let diagonal = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
-    let max_points = o.quadrature.points(o.max_degree + 1);
+    let max_points = o.points(o.max_degree + 1);
     let mut rules = Vec::new();
     rules.resize_with(max_points + 1, || None);
     for p in 0..=o.max_degree + 1 {
-        let n = o.quadrature.points(p);
+        let n = o.points(p);
         if rules[n].is_none() {
             let gl = GaussLegendre::new(n);
             let deg = (o.max_degree + 1) as usize;
@@ -534,6 +589,7 @@ pub fn build(
                 }
             }
             rules[n] = Some(Rule {
+                weights: gl.weights.clone(),
                 nodes: gl.nodes,
                 table,
             });
@@ -543,10 +599,11 @@ pub fn build(
         phi,
         rules,
         nearness: o.nearness,
+        estimate: o.estimate,
         diagonal,
         evaluations: AtomicU64::new(0),
     };
-    let n_points = |p: u32| o.quadrature.points(p);
+    let n_points = |p: u32| o.points(p);
 
     // Lines 1–9: fit degree-2 polynomials on every base cell, in parallel.
     let [nx, ny, nz] = o.base_grid;
@@ -801,7 +858,7 @@ fn decide(fitter: &Fitter<'_>, c: &Cell, o: &HpOptions) -> Result<Action, HpErro
     let can_p = p < o.max_degree;
     let can_h = c.level < o.max_depth;
     let p_fit = if can_p {
-        Some(fitter.fit(c.lo, c.size, p + 1, o.quadrature.points(p + 1))?)
+        Some(fitter.fit(c.lo, c.size, p + 1, o.points(p + 1))?)
     } else {
         None
     };
@@ -810,7 +867,7 @@ fn decide(fitter: &Fitter<'_>, c: &Cell, o: &HpOptions) -> Result<Action, HpErro
         let mut fits = Vec::with_capacity(8);
         for k in 0..8 {
             let lo = [0, 1, 2].map(|a| c.lo[a] + if k >> a & 1 == 1 { half[a] } else { 0.0 });
-            fits.push(fitter.fit(lo, half, p, o.quadrature.points(p))?);
+            fits.push(fitter.fit(lo, half, p, o.points(p))?);
         }
         Some(fits)
     } else {
