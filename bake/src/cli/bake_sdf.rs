@@ -5,7 +5,9 @@ use std::path::PathBuf;
 use clap::ValueEnum;
 use indicatif::{HumanBytes, ProgressBar, ProgressStyle};
 use seam_bake::distance::SignMode;
-use seam_bake::hp_fit::{HpOptions, HpStats, Nearness, Progress, QuadratureRule, StopMeasure};
+use seam_bake::hp_fit::{
+    ErrorEstimate, HpOptions, HpStats, Nearness, Progress, QuadratureRule, StopMeasure,
+};
 use seam_bake::mesh::TriangleMesh;
 use seam_bake::sdf_bake::{self, Precision, SdfBakeError, SdfBakeOptions};
 use seam_formats::{Manifest, Source};
@@ -32,6 +34,14 @@ pub(crate) enum SignArg {
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub(crate) enum EstimateArg {
+    /// The fit's own squared L2 residual (∫Φ² − Σc², Gauss rule of ≥ p + 2 points per axis).
+    Residual,
+    /// The thesis' Eq. 5.6: the energy of the fit's highest-degree coefficients.
+    TopShell,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub(crate) enum CoeffPrecisionArg {
     /// 8 bytes per coefficient.
     F64,
@@ -43,12 +53,14 @@ pub(crate) enum CoeffPrecisionArg {
 #[command(
     after_help = "Defaults: an RMS error target of 5e-4 (in the normalized frame, where the \
 mesh's longest side spans [-1, 1]; about 0.025 % of the object's size), base grid 6³, p_max 30, \
-l_max 10, α = 8, polynomial nearness weighting θ = 4 (it decides where to refine, not when to \
-stop), f64 coefficients, pseudo-normal sign. The stanford bunny bakes with these in well under a \
-minute on 2 cores.\n\n\
+l_max 10, the residual error estimate with α = 1.5, polynomial nearness weighting θ = 4 (it \
+decides where to refine, not when to stop), degree truncation 0.7, f64 coefficients, \
+pseudo-normal sign. The stanford bunny bakes with these in well under a minute on 2 cores.\n\n\
 --tolerance E targets an RMS error E over the domain: refinement stops when the estimated squared \
-L2 error Σε_e falls below E²·V. --tau T instead uses the thesis' criterion (Algorithm 5.1): stop \
-when the nearness-weighted aggregate Σκ_e ε_e falls below T. Both are measured in the normalized \
+L2 error Σε_e falls below E²·V; by default ε_e is the fit's own residual, so the field's RMS \
+error comes out close to E. --tau T instead uses the thesis' criterion (Algorithm 5.1): stop \
+when the nearness-weighted aggregate Σκ_e ε_e falls below T, with the thesis' estimate ε_e of \
+Eq. 5.6 and α = 8 unless --estimate or --alpha say otherwise. Both are measured in the normalized \
 frame, so the same value means the same quality at any scale. After baking, the field is compared \
 with the exact distance on --verify random points and the measured RMS and maximum errors are \
 printed and stored in the manifest.\n\n\
@@ -93,9 +105,14 @@ pub(crate) struct SdfArgs {
     /// Exponent or rate θ of the nearness weighting.
     #[arg(long, default_value_t = 4.0)]
     theta: f64,
-    /// Bias α of the hp decision (Eq. 5.8); larger favours h-refinement.
-    #[arg(long, default_value_t = 8.0)]
-    alpha: f64,
+    /// Bias α of the hp decision (Eq. 5.8); larger favours h-refinement. Default: 1.5 with
+    /// the residual estimate, 8 (the thesis) with top-shell.
+    #[arg(long)]
+    alpha: Option<f64>,
+    /// How a cell's error is estimated. Default: residual with --tolerance, top-shell (the
+    /// thesis' Eq. 5.6) with --tau.
+    #[arg(long, value_enum)]
+    estimate: Option<EstimateArg>,
     /// Degree truncation: refine to F × the target (squared-error aggregate), then lower leaf
     /// degrees, cheapest error per coefficient first, back up to the target (a third fewer
     /// coefficients on the bunny at the same true error; docs/results/hp-sdf.md). 1: off.
@@ -159,11 +176,22 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         NearnessArg::Poly => Nearness::Polynomial { theta: args.theta },
         NearnessArg::Exp => Nearness::Exponential { theta: args.theta },
     };
+    let estimate = args.estimate.unwrap_or(if args.tau.is_some() {
+        EstimateArg::TopShell
+    } else {
+        EstimateArg::Residual
+    });
+    let (estimate, default_alpha) = match estimate {
+        EstimateArg::Residual => (ErrorEstimate::Residual, 1.5),
+        EstimateArg::TopShell => (ErrorEstimate::TopShell, 8.0),
+    };
+    let alpha = args.alpha.unwrap_or(default_alpha);
     let mut hp = HpOptions {
         base_grid,
         max_degree: args.max_degree,
         max_depth: args.max_depth,
-        alpha: args.alpha,
+        alpha,
+        estimate,
         nearness,
         quadrature: QuadratureRule::Extra(args.quadrature_extra),
         truncation: args.truncation,
@@ -284,11 +312,15 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         "max_degree": args.max_degree,
         "max_depth": args.max_depth,
         "initial_degree": options.hp.initial_degree,
-        "alpha": args.alpha,
+        "alpha": alpha,
+        "error_estimate": match options.hp.estimate { ErrorEstimate::Residual => "residual", ErrorEstimate::TopShell => "top-shell" },
         "truncation": args.truncation,
         "nearness": format!("{:?}", args.nearness).to_lowercase(),
         "theta": args.theta,
-        "quadrature_points": format!("p + 1 + {}", args.quadrature_extra),
+        "quadrature_points": match options.hp.estimate {
+            ErrorEstimate::Residual => format!("max(p + 1 + {}, p + 2)", args.quadrature_extra),
+            ErrorEstimate::TopShell => format!("p + 1 + {}", args.quadrature_extra),
+        },
         "padding": args.padding,
         "sign": format!("{:?}", args.sign),
         "normalize": args.normalize,
