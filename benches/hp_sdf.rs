@@ -1,6 +1,7 @@
 //! hp-SDF queries against the exact BVH distance and against a dense trilinear grid of the same
-//! memory, on the same points, in the same process: a field baked as `seam bake sdf` does by
-//! default (RMS 5e-4, degree truncation 0.7; f32 coefficients here), and the thesis' Table 5.2
+//! memory, on the same points, in the same process: a field of RMS 5e-4 with the thesis' error
+//! estimate (Eq. 5.6, α = 8; degree truncation 0.7; f32 coefficients here; `seam bake sdf`
+//! bakes that target with the residual estimate since 2026-12-20), and the thesis' Table 5.2
 //! settings (τ = 1e-6, polynomial nearness θ = 4; f64, degree truncation 0.7 as the command
 //! line does).
 //!

@@ -100,15 +100,28 @@ fn the_residual_estimate_is_the_exact_l2_error_of_a_fit() {
         0.2 + p[0] * p[1] * p[2] - 0.7 * p[0].powi(3) + 0.4 * p[1] * p[1] * p[2] + p[2] * p[0]
     };
     let domain = Aabb::new([-0.3, 0.1, -1.0], [0.9, 0.6, 0.2]);
-    let o = HpOptions {
-        base_grid: [1, 1, 1],
-        estimate: ErrorEstimate::Residual,
-        tolerance: 1.0,
-        ..rms_options(1.0, &domain)
-    };
-    let (bytes, field) = hp_bytes(&f, domain, &o, Precision::F64);
-    assert_eq!(field.stats.iterations, 0);
-    let c = Container::from_bytes(&bytes).unwrap();
+    // Without and with the degree truncation, which then drops shells (their energy is added
+    // to the estimate): the estimate must stay the field's error.
+    for truncation in [1.0, 0.5] {
+        let o = HpOptions {
+            base_grid: [1, 1, 1],
+            estimate: ErrorEstimate::Residual,
+            tolerance: 1.0,
+            truncation,
+            ..rms_options(1.0, &domain)
+        };
+        let (bytes, field) = hp_bytes(&f, domain, &o, Precision::F64);
+        assert_eq!(field.stats.iterations, 0);
+        let expected = if truncation < 1.0 { 1 } else { 10 };
+        assert_eq!(field.coeffs.len(), expected, "truncation {truncation}");
+        check_residual(&f, domain, &bytes, field.stats.unweighted_error);
+    }
+}
+
+/// The residual `estimate` of the one-cell field in `bytes` against ∫(f − field)² by an
+/// 8-point rule per axis (exact for a cubic against a quadratic).
+fn check_residual(f: &dyn Fn([f64; 3]) -> f64, domain: Aabb, bytes: &[u8], est: f64) {
+    let c = Container::from_bytes(bytes).unwrap();
     let sdf = HpSdfRef::new(&c).unwrap();
     let g = GaussLegendre::new(8);
     let ext = domain.extent();
@@ -124,7 +137,6 @@ fn the_residual_estimate_is_the_exact_l2_error_of_a_fit() {
         }
     }
     exact *= ext[0] * ext[1] * ext[2] / 8.0;
-    let est = field.stats.unweighted_error;
     assert!(exact > 1e-4, "the cubic terms are an error: {exact}");
     assert!(
         (est - exact).abs() < 1e-10 * exact,
@@ -267,12 +279,17 @@ fn bakes_are_deterministic_across_thread_counts() {
             .num_threads(threads)
             .build()
             .unwrap();
-        // With the degree truncation and the residual estimate of the command line's default,
-        // and with the thesis' estimate.
-        [ErrorEstimate::Residual, ErrorEstimate::TopShell].map(|estimate| {
+        // With the degree truncation and the residual estimate (α = 1.5) of the command line's
+        // default, and with the thesis' estimate (α = 8).
+        [
+            (ErrorEstimate::Residual, 1.5),
+            (ErrorEstimate::TopShell, 8.0),
+        ]
+        .map(|(estimate, alpha)| {
             let o = HpOptions {
                 truncation: 0.7,
                 estimate,
+                alpha,
                 ..rms_options(1e-3, &domain)
             };
             pool.install(|| hp_bytes(&exact, domain, &o, Precision::F64).0)

@@ -141,9 +141,11 @@ pub struct HpOptions {
     pub alpha: f64,
     /// Nearness weighting.
     pub nearness: Nearness,
-    /// Quadrature points per axis as a function of the degree.
+    /// Quadrature points per axis as a function of the degree (at least p + 2 with
+    /// [`ErrorEstimate::Residual`], see [`HpOptions::points`]).
     pub quadrature: QuadratureRule,
-    /// How a cell's error is estimated.
+    /// How a cell's error is estimated. The default is the thesis' Eq. 5.6; `seam bake sdf`
+    /// uses [`ErrorEstimate::Residual`] with α = 1.5 for its RMS tolerance.
     pub estimate: ErrorEstimate,
     /// Cells refined per parallel step (fixed, so results do not depend on the thread count).
     pub batch_size: usize,

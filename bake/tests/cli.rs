@@ -384,6 +384,48 @@ fn shared_meshes() -> Option<std::path::PathBuf> {
 }
 
 #[test]
+fn bake_sdf_records_the_error_estimate_and_alpha_of_each_mode() {
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let spot = meshes.join("spot.obj");
+    // --tau: the thesis' estimate (Eq. 5.6) and α = 8 unless given.
+    for (extra, estimate, alpha) in [
+        (&[][..], "top-shell", 8.0),
+        (
+            &["--estimate", "residual", "--alpha", "2"][..],
+            "residual",
+            2.0,
+        ),
+    ] {
+        let mut args = vec![
+            "bake",
+            "sdf",
+            spot.to_str().unwrap(),
+            "-o",
+            "spot.seam",
+            "--tau",
+            "1e-3",
+            "--base-grid",
+            "4",
+            "--verify",
+            "100",
+        ];
+        args.extend_from_slice(extra);
+        let out = seam_in(dir.path(), &[], &args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let file = dir.path().join("spot.seam");
+        let info = seam(&["info", file.to_str().unwrap(), "--json"]);
+        let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+        let p = &v["manifest"]["parameters"];
+        assert_eq!(p["error_estimate"], estimate, "{extra:?}");
+        assert_eq!(p["alpha"], alpha, "{extra:?}");
+        assert_eq!(p["stop_on"], "weighted");
+    }
+}
+
+#[test]
 fn bake_sdf_and_query_a_mesh() {
     let Some(meshes) = shared_meshes() else {
         return;
@@ -421,6 +463,9 @@ fn bake_sdf_and_query_a_mesh() {
         v["manifest"]["parameters"]["base_grid"],
         serde_json::json!([4, 4, 4])
     );
+    // --tolerance defaults to the residual estimate with α = 1.5.
+    assert_eq!(v["manifest"]["parameters"]["error_estimate"], "residual");
+    assert_eq!(v["manifest"]["parameters"]["alpha"], 1.5);
     assert!(v["manifest"]["stats"]["verified_rms"].as_f64().unwrap() < 6e-3);
     assert_eq!(v["manifest"]["source"]["name"], "spot.obj");
 

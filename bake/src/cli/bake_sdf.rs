@@ -136,7 +136,8 @@ pub(crate) struct SdfArgs {
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
-    /// Gauss–Legendre points per axis beyond p + 1 for a degree-p fit. The thesis uses 4p; on the
+    /// Gauss–Legendre points per axis beyond p + 1 for a degree-p fit (the residual estimate
+    /// uses at least p + 2, so 0 and 1 bake the same field with it). The thesis uses 4p; on the
     /// bunny p + 1 gives the same accuracy at 1/18 of the cost (docs/results/hp-sdf.md).
     #[arg(long, default_value_t = 0)]
     quadrature_extra: u32,
