@@ -99,7 +99,7 @@ impl QuadratureRule {
     /// Points per axis for degree `p`.
     pub fn points(&self, p: u32) -> usize {
         match *self {
-            QuadratureRule::Extra(k) => (p + 1 + k) as usize,
+            QuadratureRule::Extra(k) => p as usize + 1 + k as usize,
             QuadratureRule::Thesis => (4 * p).max(2) as usize,
         }
     }
@@ -542,6 +542,14 @@ fn check_options(o: &HpOptions, domain: &Aabb) -> Result<(), HpError> {
     }
     if !(o.alpha.is_finite() && o.alpha > 0.0) {
         return bad(format!("alpha {} must be positive", o.alpha));
+    }
+    let points = o.points(o.max_degree + 1);
+    if points > crate::quadrature::MAX_POINTS {
+        return bad(format!(
+            "degree {} needs a {points}-point rule; at most {} points per axis",
+            o.max_degree + 1,
+            crate::quadrature::MAX_POINTS
+        ));
     }
     match o.nearness {
         Nearness::Polynomial { theta } | Nearness::Exponential { theta }

@@ -700,3 +700,35 @@ fn density_maps_bake_from_meshes_and_hp_sdfs_and_answer_queries() {
     );
     assert!(!bad.exists());
 }
+
+#[test]
+fn bake_sdf_refuses_a_quadrature_rule_beyond_its_limit() {
+    // A rule of more points per axis than Gauss–Legendre is built for is an input error (exit
+    // 2, no file), not a panic: `--quadrature-extra` near u32::MAX once overflowed.
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    for extra in ["600", "4294967295"] {
+        let out = seam_in(
+            dir.path(),
+            &[],
+            &[
+                "bake",
+                "sdf",
+                meshes.join("spot.obj").to_str().unwrap(),
+                "-o",
+                "spot.seam",
+                "--quadrature-extra",
+                extra,
+            ],
+        );
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+        assert!(
+            text(&out.stderr).contains("points per axis"),
+            "{}",
+            text(&out.stderr)
+        );
+        assert!(!dir.path().join("spot.seam").exists());
+    }
+}
