@@ -16,7 +16,7 @@ use plotters::prelude::*;
 use seam_bake::distance::{MeshDistance, SignMode};
 use seam_bake::grid::{self, bake_dense_grid};
 use seam_bake::hp_fit::{
-    self, HpField, HpOptions, Nearness, QuadratureRule, SignedDistance, StopMeasure,
+    self, ErrorEstimate, HpField, HpOptions, Nearness, QuadratureRule, SignedDistance, StopMeasure,
 };
 use seam_bake::mesh::TriangleMesh;
 use seam_bake::sdf_bake::{self, Precision, uniform_points};
@@ -58,6 +58,9 @@ fn main() -> Res {
     }
     if what == "breakdown" {
         breakdown(&meshes)?;
+    }
+    if what == "estimate" {
+        estimate(&meshes)?;
     }
     if all || what == "alpha" {
         alpha(&meshes)?;
@@ -346,17 +349,28 @@ fn dense(meshes: &Path) -> Res {
         "| hp-SDF | bytes | RMS | max | value (ns) | dense grid | bytes | RMS | max | value (ns) | RMS ratio grid/hp |"
     );
     println!("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|");
-    for (target, truncation) in [
-        (2e-3, 1.0),
-        (2e-3, 0.7),
-        (5e-4, 1.0),
-        (5e-4, 0.7),
-        (2e-4, 1.0),
-        (2e-4, 0.7),
+    // `DENSE_ONLY=residual`: only the rows of the residual estimate.
+    let only_residual = std::env::var("DENSE_ONLY").is_ok_and(|v| v == "residual");
+    for (target, truncation, residual) in [
+        (2e-3, 1.0, false),
+        (2e-3, 0.7, false),
+        (5e-4, 1.0, false),
+        (5e-4, 0.7, false),
+        (2e-4, 1.0, false),
+        (2e-4, 0.7, false),
+        (5e-4, 0.7, true),
+        (2e-4, 0.7, true),
     ] {
+        if only_residual && !residual {
+            continue;
+        }
         let o = HpOptions {
             truncation,
-            ..rms_options(target, &m.domain)
+            ..if residual {
+                residual_options(target, &m.domain, 1.5)
+            } else {
+                rms_options(target, &m.domain)
+            }
         };
         let (f, _, c) = m.bake(&o, Precision::F32)?;
         let bytes = field_bytes(&f, Precision::F32);
@@ -405,12 +419,13 @@ fn dense(meshes: &Path) -> Res {
         });
         let nodes = g.nodes;
         println!(
-            "| RMS target {target:.0e}{}, {} leaves | {bytes} | {rms:.3e} | {max:.3e} | {v:.0} | {}×{}×{} | {} | {grms:.3e} | {gmax:.3e} | {gv:.0} | {:.1} |",
+            "| RMS target {target:.0e}{}{}, {} leaves | {bytes} | {rms:.3e} | {max:.3e} | {v:.0} | {}×{}×{} | {} | {grms:.3e} | {gmax:.3e} | {gv:.0} | {:.1} |",
             if truncation < 1.0 {
                 ", truncation 0.7"
             } else {
                 ""
             },
+            if residual { ", residual estimate" } else { "" },
             f.leaf_count(),
             nodes[0],
             nodes[1],
@@ -508,6 +523,78 @@ fn alpha(meshes: &Path) -> Res {
                 degrees(&f),
                 field_bytes(&f, Precision::F64)
             );
+        }
+    }
+    Ok(())
+}
+
+fn residual_options(rms: f64, domain: &Aabb, alpha: f64) -> HpOptions {
+    HpOptions {
+        estimate: ErrorEstimate::Residual,
+        alpha,
+        ..rms_options(rms, domain)
+    }
+}
+
+/// The error estimate: Eq. 5.6 (top shell, α = 8) against the fit's residual with a sweep of
+/// α, on the bunny (f32, truncation 0.7, as the dense-grid comparison), at the RMS targets
+/// 5e-4 (the command line's default) and 2e-4 (nearest the accuracy target).
+fn estimate(meshes: &Path) -> Res {
+    println!("\n## Residual error estimate\n");
+    let m = normalized(meshes, "bunny.obj")?;
+    println!(
+        "bunny.obj, base grid 6³, no nearness weighting, truncation 0.7, f32 bytes; true errors on 200k uniform points; bake times on 2 threads; queries single thread on 2²⁰ uniform points (min of 9 passes in each of 5 rounds interleaved over the fields, in this process).\n"
+    );
+    println!(
+        "| estimate | α | RMS target | leaves | degrees | bytes | estimated RMS | true RMS | bake (s) | value (ns) | value+gradient (ns) |"
+    );
+    println!("|---|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|");
+    // `ESTIMATE_TARGET=5e-4`: one target only.
+    let targets: Vec<f64> = match std::env::var("ESTIMATE_TARGET") {
+        Ok(v) => vec![v.parse()?],
+        Err(_) => vec![5e-4, 2e-4],
+    };
+    for &target in &targets {
+        let runs =
+            std::iter::once((false, 8.0)).chain([1.25, 1.5, 2.0, 3.0, 4.0, 8.0].map(|a| (true, a)));
+        let mut rows = Vec::new();
+        for (residual, a) in runs {
+            let o = HpOptions {
+                truncation: 0.7,
+                ..if residual {
+                    residual_options(target, &m.domain, a)
+                } else {
+                    rms_options(target, &m.domain)
+                }
+            };
+            let (f, secs, c) = m.bake(&o, Precision::F32)?;
+            let sdf = HpSdfRef::new(&c)?;
+            let (rms, _) = true_error(&sdf, &m.distance, &m.domain, 200_000);
+            let est = (f.stats.unweighted_error / volume(&m.domain)).sqrt();
+            let row = format!(
+                "| {} | {a} | {target:.0e} | {} | {} | {} | {est:.3e} | {rms:.3e} | {secs:.0} |",
+                if residual {
+                    "residual"
+                } else {
+                    "top shell (Eq. 5.6)"
+                },
+                f.leaf_count(),
+                degrees(&f),
+                field_bytes(&f, Precision::F32)
+            );
+            rows.push((row, c));
+        }
+        // Query times interleaved over the fields, minimum of 5 rounds: the machine's speed
+        // drifts between bakes.
+        let mut best = vec![(f64::INFINITY, f64::INFINITY); rows.len()];
+        for _ in 0..5 {
+            for ((_, c), b) in rows.iter().zip(best.iter_mut()) {
+                let (v, g) = query_times(&HpSdfRef::new(c)?, &m.domain);
+                *b = (b.0.min(v), b.1.min(g));
+            }
+        }
+        for ((row, _), (v, g)) in rows.iter().zip(best) {
+            println!("{row} {v:.0} | {g:.0} |");
         }
     }
     Ok(())
@@ -718,9 +805,15 @@ fn breakdown(meshes: &Path) -> Res {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(2e-4);
+    // BREAKDOWN_ESTIMATE=residual: the residual estimate with α = 1.5.
+    let residual = std::env::var("BREAKDOWN_ESTIMATE").is_ok_and(|v| v == "residual");
     let o = HpOptions {
         truncation: 0.7,
-        ..rms_options(target, &m.domain)
+        ..if residual {
+            residual_options(target, &m.domain, 1.5)
+        } else {
+            rms_options(target, &m.domain)
+        }
     };
     let (f, _, c) = m.bake(&o, Precision::F32)?;
     let sdf = HpSdfRef::new(&c)?;
