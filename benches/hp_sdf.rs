@@ -3,7 +3,8 @@
 //! estimate (Eq. 5.6, α = 8; degree truncation 0.7; f32 coefficients here; `seam bake sdf`
 //! bakes that target with the residual estimate since 2026-12-20), and the thesis' Table 5.2
 //! settings (τ = 1e-6, polynomial nearness θ = 4; f64, degree truncation 0.7 as the command
-//! line does).
+//! line does), and the RMS 5e-4 field with the residual estimate (α = 1.5) that `seam bake sdf`
+//! bakes by default (f32 here).
 //!
 //! Two sets of points: 4096 (group `bunny_4096_random_queries`, with the exact query; their
 //! leaves stay cached between iterations) and 2²⁰ (`bunny_1m_random_queries`: most queries miss
@@ -16,7 +17,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Point3;
 use seam_bake::distance::{MeshDistance, SignMode};
 use seam_bake::grid::{self, bake_dense_grid};
-use seam_bake::hp_fit::{self, HpOptions, Nearness, SignedDistance, StopMeasure};
+use seam_bake::hp_fit::{self, ErrorEstimate, HpOptions, Nearness, SignedDistance, StopMeasure};
 use seam_bake::mesh::TriangleMesh;
 use seam_bake::sdf_bake::{self, Precision, uniform_points};
 use seam_formats::hp_sdf::FrameMap;
@@ -93,6 +94,20 @@ fn queries(c: &mut Criterion) {
         return;
     };
     let hp_bytes = field.coeffs.len() * 4 + field.nodes.len() * 8;
+    // The same target with the residual estimate and α = 1.5, as `seam bake sdf` bakes it.
+    let residual_options = HpOptions {
+        estimate: ErrorEstimate::Residual,
+        alpha: 1.5,
+        ..options.clone()
+    };
+    let Some((residual_field, residual_container)) =
+        bake(&exact, domain, &residual_options, Precision::F32)
+    else {
+        return;
+    };
+    let Ok(residual) = HpSdfRef::new(&residual_container) else {
+        return;
+    };
 
     // The dense f32 grid with at least the same bytes of samples.
     let longest = e[0].max(e[1]).max(e[2]);
@@ -141,6 +156,12 @@ fn queries(c: &mut Criterion) {
         thesis_field.coeffs.len() * 8 + thesis_field.nodes.len() * 8,
         err(&|p| thesis.distance(p))
     );
+    println!(
+        "residual estimate: {} leaves, {} bytes (f32), RMS {:.3e}",
+        residual_field.leaf_count(),
+        residual_field.coeffs.len() * 4 + residual_field.nodes.len() * 8,
+        err(&|p| residual.distance(p))
+    );
     let grid_rms = err(&|p| dense.value(p).unwrap_or(f64::NAN));
     println!(
         "hp-SDF: {} leaves, {hp_bytes} bytes (f32), RMS {hp_rms:.3e}; dense grid {:?} nodes, {} bytes, RMS {grid_rms:.3e}; RMS ratio grid/hp {:.1}",
@@ -167,6 +188,17 @@ fn queries(c: &mut Criterion) {
             points
                 .iter()
                 .map(|p| sdf.distance_and_gradient(p).1.x)
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("residual_hp_value", |b| {
+        b.iter(|| points.iter().map(|p| residual.distance(p)).sum::<f64>())
+    });
+    group.bench_function("residual_hp_value_gradient", |b| {
+        b.iter(|| {
+            points
+                .iter()
+                .map(|p| residual.distance_and_gradient(p).1.x)
                 .sum::<f64>()
         })
     });
@@ -206,6 +238,23 @@ fn queries(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("hp_value", |b| {
         b.iter(|| cold.iter().map(|p| sdf.distance(p)).sum::<f64>())
+    });
+    group.bench_function("hp_value_gradient", |b| {
+        b.iter(|| {
+            cold.iter()
+                .map(|p| sdf.distance_and_gradient(p).1.x)
+                .sum::<f64>()
+        })
+    });
+    group.bench_function("residual_hp_value", |b| {
+        b.iter(|| cold.iter().map(|p| residual.distance(p)).sum::<f64>())
+    });
+    group.bench_function("residual_hp_value_gradient", |b| {
+        b.iter(|| {
+            cold.iter()
+                .map(|p| residual.distance_and_gradient(p).1.x)
+                .sum::<f64>()
+        })
     });
     group.bench_function("thesis_hp_value", |b| {
         b.iter(|| cold.iter().map(|p| thesis.distance(p)).sum::<f64>())
