@@ -30,6 +30,22 @@ fn errors(
     ((se / n as f64).sqrt(), max)
 }
 
+/// Bakes `exact` on `domain` with `o` (f64) and measures it on 20,000 uniform points: the
+/// field, its true RMS and max error, and the RMS its error estimate implies.
+fn bake_and_measure(
+    exact: &(dyn Fn([f64; 3]) -> f64 + Sync),
+    domain: Aabb,
+    o: &HpOptions,
+) -> (seam_bake::hp_fit::HpField, f64, f64, f64) {
+    let (bytes, field) = hp_bytes(&exact, domain, o, Precision::F64);
+    let c = Container::from_bytes(&bytes).unwrap();
+    let sdf = HpSdfRef::new(&c).unwrap();
+    let (rms, max) = errors(&sdf, exact, &domain, 20_000);
+    let ext = domain.extent();
+    let est = (field.stats.unweighted_error / (ext[0] * ext[1] * ext[2])).sqrt();
+    (field, rms, max, est)
+}
+
 #[test]
 fn quadratics_are_reproduced_exactly() {
     // The quadrature is exact for polynomial fits, so a quadratic is represented exactly. Eq. 5.6
@@ -68,17 +84,7 @@ fn analytic_shapes_meet_their_rms_tolerance() {
         let b = shape.bounds();
         let domain = Aabb::new(b.min.map(|v| v - 0.2), b.max.map(|v| v + 0.2));
         let exact = |p: [f64; 3]| shape.distance(p);
-        let (bytes, field) = hp_bytes(
-            &exact,
-            domain,
-            &rms_options(target, &domain),
-            Precision::F64,
-        );
-        let c = Container::from_bytes(&bytes).unwrap();
-        let sdf = HpSdfRef::new(&c).unwrap();
-        let (rms, max) = errors(&sdf, &exact, &domain, 20_000);
-        let ext = domain.extent();
-        let est = (field.stats.unweighted_error / (ext[0] * ext[1] * ext[2])).sqrt();
+        let (_, rms, max, est) = bake_and_measure(&exact, domain, &rms_options(target, &domain));
         assert!(est <= target * 1.0001, "{}: estimate {est}", shape.name());
         // The estimate is that of the degree p−1 embedding (Eq. 5.6): for these smooth-or-kinked
         // fields it bounds the true RMS error within a small factor.
@@ -158,12 +164,7 @@ fn with_the_residual_estimate_the_rms_target_is_the_rms_error() {
             alpha: 1.5,
             ..rms_options(target, &domain)
         };
-        let (bytes, field) = hp_bytes(&exact, domain, &o, Precision::F64);
-        let c = Container::from_bytes(&bytes).unwrap();
-        let sdf = HpSdfRef::new(&c).unwrap();
-        let (rms, _) = errors(&sdf, &exact, &domain, 20_000);
-        let ext = domain.extent();
-        let est = (field.stats.unweighted_error / (ext[0] * ext[1] * ext[2])).sqrt();
+        let (field, rms, _, est) = bake_and_measure(&exact, domain, &o);
         println!(
             "{}: estimate {est:.3e}, true RMS {rms:.3e}, {} coefficients",
             shape.name(),
@@ -454,12 +455,7 @@ fn degree_truncation_keeps_the_true_error_with_fewer_coefficients() {
                 truncation,
                 ..rms_options(target, &domain)
             };
-            let (bytes, field) = hp_bytes(&exact, domain, &o, Precision::F64);
-            let c = Container::from_bytes(&bytes).unwrap();
-            let sdf = HpSdfRef::new(&c).unwrap();
-            let (rms, _) = errors(&sdf, &exact, &domain, 20_000);
-            let ext = domain.extent();
-            let est = (field.stats.unweighted_error / (ext[0] * ext[1] * ext[2])).sqrt();
+            let (field, rms, _, est) = bake_and_measure(&exact, domain, &o);
             assert!(est <= target * 1.0001, "{}: estimate {est}", shape.name());
             assert!(rms <= 1.5 * target, "{}: RMS {rms}", shape.name());
             results.push((field.coeffs.len(), rms));
