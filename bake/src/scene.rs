@@ -157,9 +157,10 @@ pub struct SolverSpec {
     /// (docs/results/sph.md measures both).
     #[serde(default)]
     pub kernel_tables: bool,
-    /// How the density solver predicts ρ_B at `t + Δt`: `"advected"` (the map re-sampled at
-    /// the advected position, the thesis' choice) or `"linear"` (first order; stable where
-    /// particles cross features thinner than r within a step).
+    /// How the density solver predicts ρ_B at `t + Δt`: `"linear"` (first order, the default;
+    /// stable where particles cross features thinner than r within a step or are squeezed
+    /// between two boundaries) or `"advected"` (the map re-sampled at the advected position,
+    /// the thesis' choice).
     #[serde(default)]
     pub boundary_prediction: BoundaryPredictionSpec,
 }
@@ -169,9 +170,9 @@ pub struct SolverSpec {
 #[serde(rename_all = "snake_case")]
 pub enum BoundaryPredictionSpec {
     /// Re-sample the maps at the advected position (thesis Sect. 7.4).
-    #[default]
     Advected,
-    /// First-order Taylor prediction.
+    /// First-order Taylor prediction (the default).
+    #[default]
     Linear,
 }
 

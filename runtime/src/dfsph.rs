@@ -378,23 +378,28 @@ pub struct DfsphParams {
 /// How the constant-density solver predicts a particle's boundary density ρ_B at `t + Δt`
 /// (thesis Sect. 7.4, "Density Advection").
 ///
+/// The default is [`BoundaryPrediction::Linear`]: the thesis' advected prediction blew up in
+/// two measured configurations (below), the linear one in none.
+///
 /// ```
 /// use seam_runtime::dfsph::{BoundaryPrediction, DfsphParams};
-/// assert_eq!(DfsphParams::default().boundary_prediction, BoundaryPrediction::Advected);
+/// assert_eq!(DfsphParams::default().boundary_prediction, BoundaryPrediction::Linear);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum BoundaryPrediction {
     /// The map re-sampled at the advected position, moving boundaries advanced to `t + Δt`:
     /// exact, the thesis' choice. The solver's correction is still linear (∇ρ_B at the
-    /// particle), so a particle that a step would carry into a feature thinner than its
-    /// reach can get a correction far larger than needed (measured: water wheels with 0.03 m
-    /// paddles at r = 0.08 m, one particle shot off at 280 m/s).
-    #[default]
+    /// particle), so where ρ_B is far from linear over one step the Jacobi iteration
+    /// overshoots and can diverge. Measured: water wheels with 0.03 m paddles at r = 0.08 m
+    /// (a particle near a paddle tip shot off at 280 m/s), and a ball of radius 0.3 m and
+    /// density 1600 sinking onto the floor (fluid squeezed between two maps: the ball reached
+    /// 2.4e6 m/s within one step).
     Advected,
     /// The first-order Taylor prediction `ρ_B + Δt (v_i·∇ρ_B − ∇ρ_B·v_B)` at the particle's
-    /// position: consistent with the linear correction, and stable on those paddles.
+    /// position: consistent with the linear correction, and stable in both cases above.
     /// (Particle-sampled boundaries are always predicted this way, so with boundary
     /// particles the two choices are the same.)
+    #[default]
     Linear,
 }
 
@@ -416,7 +421,7 @@ impl Default for DfsphParams {
             surface_tension: 0.0,
             contact_friction: 0.3,
             kernel_tables: false,
-            boundary_prediction: BoundaryPrediction::Advected,
+            boundary_prediction: BoundaryPrediction::Linear,
             sampled_distance: false,
         }
     }
