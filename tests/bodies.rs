@@ -108,9 +108,10 @@ fn archimedes_depth(r: f64, s: f64) -> f64 {
 ///
 /// The density map's basis density γ = ρ0 (1 − Φ/r) reaches r into the fluid (Eq. 7.6): for
 /// the fluid, a wall's surface lies r/2 out (∫₀^r γ = ρ0 r/2), so the ball displaces like a
-/// sphere of radius R + r/2. Returns that sphere's immersion depth (free surface minus its
-/// lowest point) averaged over the last second, its Archimedes depth for the ball's mass,
-/// and the ball's final height.
+/// sphere of radius R + r/2. Returns that sphere's immersion depth (the hydrostatic level away
+/// from the ball, [`seam_runtime::dfsph::Dfsph::hydrostatic_level`], minus the sphere's lowest
+/// point) averaged over the last second, its Archimedes depth for the ball's mass, and the
+/// ball's final height.
 fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -> (f64, f64, f64) {
     let radius = 0.12;
     let json = format!(
@@ -135,18 +136,12 @@ fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -
         assert!(s.kinetic_energy.is_finite() && s.min_boundary_distance > 0.0);
         if sim.solver.time() > until - 1.0 {
             let ball = sim.solver.bodies[0].position;
-            // The free surface away from the ball: the top layer's centres plus r_p.
-            let far: Vec<f64> = sim
+            // Depth from the hydrostatic level away from the ball (where the pressure profile
+            // reaches zero), the level Archimedes measures from.
+            let surface = sim
                 .solver
-                .particles
-                .x
-                .iter()
-                .filter(|x| (x.x - ball.x).hypot(x.z - ball.z) > effective + 0.08)
-                .map(|x| x.y)
-                .collect();
-            let top = far.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            let layer: Vec<f64> = far.iter().copied().filter(|&y| y > top - rp).collect();
-            let surface = layer.iter().sum::<f64>() / layer.len() as f64 + rp;
+                .hydrostatic_level(|x| (x.x - ball.x).hypot(x.z - ball.z) > effective + 0.08)
+                .expect("a hydrostatic pressure profile");
             depths.push(surface - (ball.y - effective));
         }
     }
@@ -165,13 +160,15 @@ fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -
 fn a_floating_ball_floats_at_the_archimedes_depth_and_sinks_when_dense() {
     let cache = tempfile::tempdir().unwrap();
     let mut last = f64::NEG_INFINITY;
-    // 16.5 % and 13 % short at r_p = 0.02 (a sixth of the ball's radius per particle); 7.6 %
-    // at r_p = 0.01 (the ignored test below): about 0.8 r_p in both, first-order convergence.
+    // +0.2 % and −0.4 % at r_p = 0.02 (a sixth of the ball's radius per particle; +5.8 % and
+    // −0.9 % with the advected boundary prediction). Measured from the top layer of particle
+    // centres plus r_p instead, the depths were 16.9 % and 12.8 % short: SPH's free surface is
+    // under-dense and carries no pressure, so the hydrostatic level lies about r_p above it.
     for density in [500.0, 800.0] {
         let (depth, expected, _) = floating_ball(density, 3.0, 0.02, &cache);
         assert!(depth > last, "{density}: {depth} after {last}");
         assert!(
-            (depth - expected).abs() < 0.2 * expected,
+            (depth - expected).abs() < 0.05 * expected,
             "{density}: {depth} vs {expected}"
         );
         last = depth;
@@ -184,15 +181,16 @@ fn a_floating_ball_floats_at_the_archimedes_depth_and_sinks_when_dense() {
     );
 }
 
-/// `cargo test --release -p seam-tests --test bodies -- --ignored fine` (about 4 minutes):
-/// halving r_p halves the shortfall (16.5 % at r_p = 0.02).
+/// `cargo test --release -p seam-tests --test bodies -- --ignored fine` (about 2 minutes after the build):
+/// at r_p = 0.01 the ball of density 500 floats within 5 % of Archimedes (measured −2.9 %;
+/// +0.2 % at r_p = 0.02).
 #[test]
 #[ignore]
-fn fine_floating_ball_halves_the_archimedes_error() {
+fn fine_floating_ball_floats_within_a_few_percent_of_archimedes() {
     let cache = tempfile::tempdir().unwrap();
     let (depth, expected, _) = floating_ball(500.0, 3.0, 0.01, &cache);
     assert!(
-        (depth - expected).abs() < 0.1 * expected,
+        (depth - expected).abs() < 0.05 * expected,
         "{depth} vs {expected}"
     );
 }

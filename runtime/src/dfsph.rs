@@ -722,6 +722,67 @@ impl Dfsph {
         self.at.iter().map(|a| a.phi)
     }
 
+    /// The hydrostatic free-surface height of the particles that `keep` selects: the height
+    /// (along −g) where a least-squares line through their pressures ([`Dfsph::pressures`])
+    /// against height reaches zero. Only particles more than `4 r_p` from the lowest and the
+    /// highest selected one enter the fit, so that neither the wall's layer nor the free
+    /// surface's under-dense layers (whose pressure the solvers clamp at zero) bend the line.
+    ///
+    /// This is the level Archimedes' principle measures depth from: the pressure a body feels
+    /// at depth `d` below it is `ρ0 |g| d` up to the discretization. The top layer of particle
+    /// centres lies about a particle radius lower (the free surface of SPH is under-dense).
+    /// `None` with fewer than 8 particles in the fit, without gravity, or where pressure does
+    /// not fall with height.
+    ///
+    /// ```
+    /// use seam_runtime::dfsph::{Dfsph, DfsphParams, Particles};
+    /// let fluid = Particles::block([0.0; 3], [0.4; 3], 0.02);
+    /// let mut sim = Dfsph::new(DfsphParams::default(), fluid, vec![]);
+    /// // Impose the hydrostatic pressure of a surface at y = 0.45: p = ρ0 g (0.45 − y) = κ ρ.
+    /// for i in 0..sim.particles.len() {
+    ///     let p = 1000.0 * 9.81 * (0.45 - sim.particles.x[i].y);
+    ///     sim.particles.kappa[i] = p / sim.particles.density[i];
+    ///     sim.particles.kappa_v[i] = 0.0;
+    /// }
+    /// let level = sim.hydrostatic_level(|_| true).unwrap();
+    /// assert!((level - 0.45).abs() < 1e-9);
+    /// ```
+    pub fn hydrostatic_level(&self, keep: impl Fn(&Vector3<f64>) -> bool) -> Option<f64> {
+        let g = Vector3::from(self.params.gravity);
+        let up = -g.try_normalize(0.0)?;
+        let pressure = self.pressures();
+        let selected: Vec<(f64, f64)> = self
+            .particles
+            .x
+            .iter()
+            .zip(&pressure)
+            .filter(|(x, _)| keep(x))
+            .map(|(x, &p)| (x.dot(&up), p))
+            .collect();
+        let (low, high) = selected
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &(y, _)| {
+                (l.min(y), h.max(y))
+            });
+        let margin = 4.0 * self.params.particle_radius;
+        let fit: Vec<(f64, f64)> = selected
+            .into_iter()
+            .filter(|&(y, _)| y > low + margin && y < high - margin)
+            .collect();
+        if fit.len() < 8 {
+            return None;
+        }
+        let n = fit.len() as f64;
+        let (my, mp) = fit
+            .iter()
+            .fold((0.0, 0.0), |(a, b), &(y, p)| (a + y / n, b + p / n));
+        let (sxy, sxx) = fit.iter().fold((0.0, 0.0), |(a, b), &(y, p)| {
+            (a + (y - my) * (p - mp), b + (y - my) * (y - my))
+        });
+        let slope = sxy / sxx;
+        (slope < 0.0 && slope.is_finite()).then(|| my - mp / slope)
+    }
+
     /// The force every particle exerts on boundary `b`, summed, and its torque about the
     /// boundary's origin: `f_{B←i} = m_i (p_i/ρ_i²) ∇ρ_B` (Sect. 7.5), with the pressures of
     /// [`Dfsph::pressures`]. A body attached with [`Dfsph::attach_body`] receives exactly the
