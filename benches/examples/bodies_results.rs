@@ -207,13 +207,16 @@ fn rotating() -> Res {
 fn floating() -> Res {
     let scene = Scene::load(scenes().join("floating_ball.json"))?;
     let mut sim = prepare(&scene)?;
-    let radius = 0.12;
+    let radius = match scene.boundaries.get(1).map(|b| &b.geometry) {
+        Some(seam_bake::scene::Geometry::Sphere { radius }) => *radius,
+        _ => return Err("floating_ball.json: the second boundary is not a sphere".into()),
+    };
     // The map's buffer: the fluid sees the ball as a sphere of R + r/2 (docs/results/bodies.md).
     let effective = radius + 2.0 * scene.solver.particle_radius;
     println!(
-        "| ball density | centre height (m) | immersion of the R + r/2 sphere (m) | Archimedes for it (m) | gap below the ball (m) | gap above the floor (m) |"
+        "| ball density | centre height (m) | immersion of the R + r/2 sphere below the hydrostatic level (m) | Archimedes for it (m) | error | immersion below the top layer + r_p (m) | gap below the ball (m) | gap above the floor (m) |"
     );
-    println!("|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     let mut window = Window::default();
     let mut period = 0;
     let densities = [100.0, 200.0, 400.0, 800.0, 1600.0, 3200.0];
@@ -228,13 +231,17 @@ fn floating() -> Res {
         }
         if t - 3.0 * p as f64 > 2.0 {
             let ball = sim.solver.bodies[0].position;
-            let surface = free_surface(&sim, &ball, effective);
-            window.height += ball.y;
-            window.immersion += surface - (ball.y - effective);
-            let (below, floor) = gaps(&sim, &ball, radius);
-            window.gap_below += below;
-            window.gap_floor += floor;
-            window.samples += 1;
+            let top = top_layer(&sim, &ball, effective);
+            let far = |x: &Vector3<f64>| (x.x - ball.x).hypot(x.z - ball.z) > effective + 0.1;
+            if let Some(level) = sim.solver.hydrostatic_level(far) {
+                window.height += ball.y;
+                window.immersion += level - (ball.y - effective);
+                window.top_immersion += top - (ball.y - effective);
+                let (below, floor) = gaps(&sim, &ball, radius);
+                window.gap_below += below;
+                window.gap_floor += floor;
+                window.samples += 1;
+            }
         }
     }
     report(densities[period.min(5)], &window, radius, effective);
@@ -246,6 +253,7 @@ fn floating() -> Res {
 struct Window {
     height: f64,
     immersion: f64,
+    top_immersion: f64,
     gap_below: f64,
     gap_floor: f64,
     samples: usize,
@@ -277,7 +285,10 @@ fn gaps(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> (f64, f64) {
     (below, floor)
 }
 
-fn free_surface(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
+/// The top layer of particle centres away from the ball, plus r_p: where the particles end
+/// (the under-dense layer of SPH's free surface, about r_p below the hydrostatic level).
+fn top_layer(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
+    let rp = sim.solver.params.particle_radius;
     let far: Vec<f64> = sim
         .solver
         .particles
@@ -287,8 +298,8 @@ fn free_surface(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
         .map(|x| x.y)
         .collect();
     let top = far.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let layer: Vec<f64> = far.iter().copied().filter(|&y| y > top - 0.02).collect();
-    layer.iter().sum::<f64>() / layer.len().max(1) as f64 + 0.02
+    let layer: Vec<f64> = far.iter().copied().filter(|&y| y > top - rp).collect();
+    layer.iter().sum::<f64>() / layer.len().max(1) as f64 + rp
 }
 
 fn report(density: f64, w: &Window, ball: f64, radius: f64) {
@@ -296,7 +307,9 @@ fn report(density: f64, w: &Window, ball: f64, radius: f64) {
         return;
     }
     let s = density / 1000.0 * (ball / radius).powi(3);
-    let expected = if s < 1.0 {
+    let n = w.samples as f64;
+    let (depth, top) = (w.immersion / n, w.top_immersion / n);
+    let (expected, error) = if s < 1.0 {
         let (mut lo, mut hi) = (0.0, 2.0 * radius);
         for _ in 0..100 {
             let h = 0.5 * (lo + hi);
@@ -306,15 +319,17 @@ fn report(density: f64, w: &Window, ball: f64, radius: f64) {
                 hi = h;
             }
         }
-        format!("{:.4}", 0.5 * (lo + hi))
+        let e = 0.5 * (lo + hi);
+        (
+            format!("{e:.4}"),
+            format!("{:+.1} %", 100.0 * (depth - e) / e),
+        )
     } else {
-        "sinks".into()
+        ("sinks".into(), "–".into())
     };
-    let n = w.samples as f64;
     println!(
-        "| {density} | {:.4} | {:.4} | {expected} | {:.4} | {:.4} |",
+        "| {density} | {:.4} | {depth:.4} | {expected} | {error} | {top:.4} | {:.4} | {:.4} |",
         w.height / n,
-        w.immersion / n,
         w.gap_below / n,
         w.gap_floor / n
     );
