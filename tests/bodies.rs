@@ -104,7 +104,8 @@ fn archimedes_depth(r: f64, s: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
-/// The ball of Fig. 7.12 (radius 0.12 m) at one density and particle radius `rp`.
+/// A ball of radius 0.12 m (the shipped Fig. 7.12 scene's is 0.3 m) at one density and
+/// particle radius `rp`, with the given `"boundary_prediction"`.
 ///
 /// The density map's basis density γ = ρ0 (1 − Φ/r) reaches r into the fluid (Eq. 7.6): for
 /// the fluid, a wall's surface lies r/2 out (∫₀^r γ = ρ0 r/2), so the ball displaces like a
@@ -112,11 +113,18 @@ fn archimedes_depth(r: f64, s: f64) -> f64 {
 /// from the ball, [`seam_runtime::dfsph::Dfsph::hydrostatic_level`], minus the sphere's lowest
 /// point) averaged over the last second, its Archimedes depth for the ball's mass, and the
 /// ball's final height.
-fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -> (f64, f64, f64) {
+fn floating_ball(
+    density: f64,
+    until: f64,
+    rp: f64,
+    prediction: &str,
+    cache: &tempfile::TempDir,
+) -> (f64, f64, f64) {
     let radius = 0.12;
     let json = format!(
         r#"{{
-        "solver": {{ "particle_radius": {rp}, "viscosity": 0.05 }},
+        "solver": {{ "particle_radius": {rp}, "viscosity": 0.05,
+                     "boundary_prediction": "{prediction}" }},
         "fluid": [ {{ "min": [-0.38, 0.02, -0.38], "max": [0.38, 0.38, 0.38] }} ],
         "boundaries": [
             {{ "geometry": {{ "box": {{ "half": [0.4, 0.4, 0.4] }} }}, "translation": [0, 0.4, 0],
@@ -141,7 +149,7 @@ fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -
             let surface = sim
                 .solver
                 .hydrostatic_level(|x| (x.x - ball.x).hypot(x.z - ball.z) > effective + 0.08)
-                .expect("a hydrostatic pressure profile");
+                .unwrap_or_else(|| panic!("no hydrostatic level at t = {}", sim.solver.time()));
             depths.push(surface - (ball.y - effective));
         }
     }
@@ -150,7 +158,7 @@ fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -
     let expected = archimedes_depth(effective, ratio);
     let y = sim.solver.bodies[0].position.y;
     println!(
-        "r_p {rp}, density {density}: immersion of the R + r/2 sphere {depth:.4} m, Archimedes {expected:.4} m ({:+.1} %); ball at y = {y:.4}",
+        "r_p {rp}, density {density}, {prediction}: immersion of the R + r/2 sphere {depth:.4} m, Archimedes {expected:.4} m ({:+.1} %); ball at y = {y:.4}",
         100.0 * (depth - expected) / expected
     );
     (depth, expected, y)
@@ -160,12 +168,12 @@ fn floating_ball(density: f64, until: f64, rp: f64, cache: &tempfile::TempDir) -
 fn a_floating_ball_floats_at_the_archimedes_depth_and_sinks_when_dense() {
     let cache = tempfile::tempdir().unwrap();
     let mut last = f64::NEG_INFINITY;
-    // +0.2 % and −0.4 % at r_p = 0.02 (a sixth of the ball's radius per particle; +5.8 % and
-    // −0.9 % with the advected boundary prediction). Measured from the top layer of particle
-    // centres plus r_p instead, the depths were 16.9 % and 12.8 % short: SPH's free surface is
-    // under-dense and carries no pressure, so the hydrostatic level lies about r_p above it.
+    // +4.3 % and −1.0 % at r_p = 0.02 (a sixth of the ball's radius per particle). Measured
+    // from the top layer of particle centres plus r_p instead, the depths were 16.9 % and
+    // 12.8 % short: SPH's free surface is under-dense and carries no pressure, so the
+    // hydrostatic level lies about r_p above it.
     for density in [500.0, 800.0] {
-        let (depth, expected, _) = floating_ball(density, 3.0, 0.02, &cache);
+        let (depth, expected, _) = floating_ball(density, 3.0, 0.02, "linear", &cache);
         assert!(depth > last, "{density}: {depth} after {last}");
         assert!(
             (depth - expected).abs() < 0.05 * expected,
@@ -174,21 +182,33 @@ fn a_floating_ball_floats_at_the_archimedes_depth_and_sinks_when_dense() {
         last = depth;
     }
     // Much denser than water: it sinks and rests on the floor through its contact points.
-    let (_, _, y) = floating_ball(3000.0, 2.0, 0.02, &cache);
+    let (_, _, y) = floating_ball(3000.0, 2.0, 0.02, "linear", &cache);
     assert!(
         (y - 0.12).abs() < 0.01,
         "the ball's centre is at {y}, its radius 0.12"
     );
 }
 
+/// The thesis' advected boundary prediction (no longer the default) still parses from a scene
+/// and floats the ball of density 800 near its Archimedes depth (measured +2.5 %).
+#[test]
+fn the_advected_boundary_prediction_still_floats_the_ball() {
+    let cache = tempfile::tempdir().unwrap();
+    let (depth, expected, _) = floating_ball(800.0, 3.0, 0.02, "advected", &cache);
+    assert!(
+        (depth - expected).abs() < 0.05 * expected,
+        "{depth} vs {expected}"
+    );
+}
+
 /// `cargo test --release -p seam-tests --test bodies -- --ignored fine` (about 2 minutes after the build):
-/// at r_p = 0.01 the ball of density 500 floats within 5 % of Archimedes (measured −2.9 %;
-/// +0.2 % at r_p = 0.02).
+/// at r_p = 0.01 the ball of density 500 floats within 5 % of Archimedes (measured −3.9 %;
+/// +4.3 % at r_p = 0.02).
 #[test]
 #[ignore]
 fn fine_floating_ball_floats_within_a_few_percent_of_archimedes() {
     let cache = tempfile::tempdir().unwrap();
-    let (depth, expected, _) = floating_ball(500.0, 3.0, 0.01, &cache);
+    let (depth, expected, _) = floating_ball(500.0, 3.0, 0.01, "linear", &cache);
     assert!(
         (depth - expected).abs() < 0.05 * expected,
         "{depth} vs {expected}"

@@ -7,7 +7,8 @@
 //! bounds how far the map's interpolation error lets a particle into the true geometry:
 //! less than r_p/4 (measured: 3.3 mm = 0.13 r_p into a thin part of the dragon in the
 //! obstacle scene, whose maps this test bakes at cells of r instead of r/2; every other scene
-//! keeps its particles on the fluid side of the exact surface, by at least 3.9 mm).
+//! keeps its particles on the fluid side of the exact surface, by at least 3.9 mm; both
+//! measured with the advected boundary prediction, the default until 2026-12-20).
 //!
 //! The boundary maps are baked with cells of size r instead of the scenes' r/2 to keep the
 //! test fast; the solver and the scenes are otherwise as shipped.
@@ -140,7 +141,8 @@ fn water_wheels_turn_on_their_hinges() {
     // The flow turns the wheel, on its hinge. Neither the sense nor the angular velocity at
     // one instant is asserted: at this resolution (paddles 0.06 m, thinner than r = 0.08 m, and
     // the test's coarse maps) both change with perturbations of a part in 10⁵ — viscosity 0.01
-    // vs 0.0100001 gave +22.4° (ω_z = +0.98 rad/s) and −43.0° (ω_z = −0.09 rad/s) at t = 1.2 s.
+    // vs 0.0100001 gave +22.4° (ω_z = +0.98 rad/s) and −43.0° (ω_z = −0.09 rad/s) at t = 1.2 s
+    // (with the advected boundary prediction, the default until 2026-12-20).
     assert!(
         angle.abs() > 5f64.to_radians(),
         "turned {:.1}°",

@@ -244,7 +244,10 @@ fn floating() -> Res {
             }
         }
     }
-    report(densities[period.min(5)], &window, radius, effective);
+    // The last step may already have closed the last period.
+    if window.samples > 0 {
+        report(densities[period.min(5)], &window, radius, effective);
+    }
     Ok(())
 }
 
@@ -304,6 +307,7 @@ fn top_layer(sim: &Simulation, ball: &Vector3<f64>, radius: f64) -> f64 {
 
 fn report(density: f64, w: &Window, ball: f64, radius: f64) {
     if w.samples == 0 {
+        println!("| {density} | no hydrostatic level found in the last second | | | | | | |");
         return;
     }
     let s = density / 1000.0 * (ball / radius).powi(3);
@@ -327,8 +331,14 @@ fn report(density: f64, w: &Window, ball: f64, radius: f64) {
     } else {
         ("sinks".into(), "–".into())
     };
+    // A sunk ball's "immersion" is no depth: print dashes.
+    let (depth, top) = if s < 1.0 {
+        (format!("{depth:.4}"), format!("{top:.4}"))
+    } else {
+        ("–".into(), "–".into())
+    };
     println!(
-        "| {density} | {:.4} | {depth:.4} | {expected} | {error} | {top:.4} | {:.4} | {:.4} |",
+        "| {density} | {:.4} | {depth} | {expected} | {error} | {top} | {:.4} | {:.4} |",
         w.height / n,
         w.gap_below / n,
         w.gap_floor / n

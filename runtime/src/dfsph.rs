@@ -9,8 +9,9 @@
 //!    predicted velocities `v*`;
 //! 2. the constant-density solver (Algorithm 6.3): at least 2 Jacobi iterations, until the
 //!    average predicted density error `(ρ* − ρ0)/ρ0` is below `η_ρ`; the prediction splits
-//!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B(x + Δt (v* − v_B))`, with
-//!    each boundary advanced to `t + Δt`; negative pressures are clamped (`ρ* ≥ ρ0`) for free
+//!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B*`, with `ρ_B*` the first-order
+//!    `ρ_B + Δt (v*·∇ρ_B − ∇ρ_B·v_B)` by default, or the thesis' `ρ_B(x + Δt (v* − v_B))` with
+//!    each boundary advanced to `t + Δt` ([`BoundaryPrediction`]); negative pressures are clamped (`ρ* ≥ ρ0`) for free
 //!    surfaces; warm started from the last step's stiffness, rescaled by `(Δt_old/Δt)²`;
 //! 3. positions `x += Δt v*`; a particle that crossed a boundary surface (Φ < 0) is projected
 //!    back along ∇Φ (see [Penetration](#penetration)); every [`DfsphParams::resort_interval`]
@@ -722,11 +723,16 @@ impl Dfsph {
         self.at.iter().map(|a| a.phi)
     }
 
-    /// The hydrostatic free-surface height of the particles that `keep` selects: the height
-    /// (along −g) where a least-squares line through their pressures ([`Dfsph::pressures`])
-    /// against height reaches zero. Only particles more than `4 r_p` from the lowest and the
-    /// highest selected one enter the fit, so that neither the wall's layer nor the free
-    /// surface's under-dense layers (whose pressure the solvers clamp at zero) bend the line.
+    /// The hydrostatic free-surface height of the particles that `keep` selects: the
+    /// coordinate along −g (for gravity along −y, the y coordinate) where a least-squares line
+    /// through their pressures ([`Dfsph::pressures`]) against height reaches zero.
+    ///
+    /// Only the fluid's interior enters the fit: particles farther than the kernel support `r`
+    /// from every boundary (the layer within `r` of a wall carries the boundary force and a
+    /// larger pressure, see [Pressure](#pressure)), and more than `4 r_p` below the highest of
+    /// those, so that the free surface's under-dense layers (whose pressure the solvers clamp
+    /// at zero) do not bend the line. The highest is taken after dropping the top 0.5 %, so a
+    /// few splashes do not move it.
     ///
     /// This is the level Archimedes' principle measures depth from: the pressure a body feels
     /// at depth `d` below it is `ρ0 |g| d` up to the discretization. The top layer of particle
@@ -737,37 +743,41 @@ impl Dfsph {
     /// ```
     /// use seam_runtime::dfsph::{Dfsph, DfsphParams, Particles};
     /// let fluid = Particles::block([0.0; 3], [0.4; 3], 0.02);
-    /// let mut sim = Dfsph::new(DfsphParams::default(), fluid, vec![]);
-    /// // Impose the hydrostatic pressure of a surface at y = 0.45: p = ρ0 g (0.45 − y) = κ ρ.
+    /// // Gravity along −x: "height" is x. Impose the hydrostatic pressure of a surface at
+    /// // x = 0.34, zero beyond it as at a free surface: p = ρ0 g max(0.34 − x, 0) = κ ρ.
+    /// let params = DfsphParams { gravity: [-9.81, 0.0, 0.0], ..DfsphParams::default() };
+    /// let mut sim = Dfsph::new(params, fluid, vec![]);
     /// for i in 0..sim.particles.len() {
-    ///     let p = 1000.0 * 9.81 * (0.45 - sim.particles.x[i].y);
+    ///     let p = 1000.0 * 9.81 * (0.34 - sim.particles.x[i].x).max(0.0);
     ///     sim.particles.kappa[i] = p / sim.particles.density[i];
     ///     sim.particles.kappa_v[i] = 0.0;
     /// }
     /// let level = sim.hydrostatic_level(|_| true).unwrap();
-    /// assert!((level - 0.45).abs() < 1e-9);
+    /// assert!((level - 0.34).abs() < 1e-9, "{level}");
+    /// // Nothing selected, or no gravity: no level.
+    /// assert!(sim.hydrostatic_level(|_| false).is_none());
+    /// sim.params.gravity = [0.0; 3];
+    /// assert!(sim.hydrostatic_level(|_| true).is_none());
     /// ```
     pub fn hydrostatic_level(&self, keep: impl Fn(&Vector3<f64>) -> bool) -> Option<f64> {
         let g = Vector3::from(self.params.gravity);
         let up = -g.try_normalize(0.0)?;
         let pressure = self.pressures();
-        let selected: Vec<(f64, f64)> = self
-            .particles
-            .x
-            .iter()
-            .zip(&pressure)
-            .filter(|(x, _)| keep(x))
-            .map(|(x, &p)| (x.dot(&up), p))
+        let reach = self.kernel.radius();
+        let mut selected: Vec<(f64, f64)> = (0..self.particles.len())
+            .filter(|&i| self.at[i].phi > reach && keep(&self.particles.x[i]))
+            .map(|i| (self.particles.x[i].dot(&up), pressure[i]))
+            .filter(|(y, _)| y.is_finite())
             .collect();
-        let (low, high) = selected
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &(y, _)| {
-                (l.min(y), h.max(y))
-            });
+        if selected.is_empty() {
+            return None;
+        }
+        selected.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let high = selected[selected.len() - 1 - selected.len() / 200].0;
         let margin = 4.0 * self.params.particle_radius;
         let fit: Vec<(f64, f64)> = selected
             .into_iter()
-            .filter(|&(y, _)| y > low + margin && y < high - margin)
+            .filter(|&(y, _)| y < high - margin)
             .collect();
         if fit.len() < 8 {
             return None;
