@@ -313,7 +313,8 @@ fn report(density: f64, w: &Window, ball: f64, radius: f64) {
     let s = density / 1000.0 * (ball / radius).powi(3);
     let n = w.samples as f64;
     let (depth, top) = (w.immersion / n, w.top_immersion / n);
-    let (expected, error) = if s < 1.0 {
+    // A sunk ball has no depth: dashes.
+    let (depth, expected, error, top) = if s < 1.0 {
         let (mut lo, mut hi) = (0.0, 2.0 * radius);
         for _ in 0..100 {
             let h = 0.5 * (lo + hi);
@@ -325,17 +326,13 @@ fn report(density: f64, w: &Window, ball: f64, radius: f64) {
         }
         let e = 0.5 * (lo + hi);
         (
+            format!("{depth:.4}"),
             format!("{e:.4}"),
             format!("{:+.1} %", 100.0 * (depth - e) / e),
+            format!("{top:.4}"),
         )
     } else {
-        ("sinks".into(), "–".into())
-    };
-    // A sunk ball's "immersion" is no depth: print dashes.
-    let (depth, top) = if s < 1.0 {
-        (format!("{depth:.4}"), format!("{top:.4}"))
-    } else {
-        ("–".into(), "–".into())
+        ("–".into(), "sinks".into(), "–".into(), "–".into())
     };
     println!(
         "| {density} | {:.4} | {depth} | {expected} | {error} | {top} | {:.4} | {:.4} |",

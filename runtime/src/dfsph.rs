@@ -736,7 +736,8 @@ impl Dfsph {
     ///
     /// This is the level Archimedes' principle measures depth from: the pressure a body feels
     /// at depth `d` below it is `ρ0 |g| d` up to the discretization. The top layer of particle
-    /// centres lies about a particle radius lower (the free surface of SPH is under-dense).
+    /// centres plus `r_p` lies lower (measured `r_p/2` to `r_p`: SPH's free surface is
+    /// under-dense).
     /// `None` with fewer than 8 particles in the fit, without gravity, or where pressure does
     /// not fall with height.
     ///
