@@ -13,7 +13,7 @@
 //! | `grid`      | u32        | 3            | base cells per axis `[nx, ny, nz]`, each ≥ 1 |
 //! | `limits`    | u32        | 2            | `[p_max, l_max]` the bake used; bounds every degree and depth |
 //! | `nodes`     | u64        | ≥ nx·ny·nz   | octree nodes; the first nx·ny·nz are the roots of the base cells (x fastest) |
-//! | `coeffs`    | f64 or f32 | Σ nc(degree) | the coefficients of every leaf, leaf after leaf in depth-first order |
+//! | `coeffs`    | f64, f32 or u8 | Σ nc(degree), or the bytes of the quantized leaves | the coefficients of every leaf, leaf after leaf in depth-first order |
 //! | `querymap`  | f64        | 4            | `[s, tx, ty, tz]`: field point = s · query point + t |
 //! | `meshmap`   | f64        | 4            | `[s, tx, ty, tz]`: field point = s · mesh point + t |
 //!
@@ -27,6 +27,11 @@
 //!
 //! Leaves visited depth-first (root 0 first, children in octant order) hold consecutive
 //! coefficient ranges, starting at 0 and ending at the end of `coeffs`.
+//!
+//! With `coeffs` of type `u8` (layout 2.1) every leaf is *quantized* ([`QuantizedLeaf`]): a
+//! step `Δ` and integers `q` with coefficient `c = q Δ`, stored in 32, 16 or 8 bits by the
+//! leaf's total-degree shells (the low shells carry the large coefficients); offsets then
+//! count bytes.
 //!
 //! Within a leaf of box `[a, b]`, a point maps to `t = 2 (x − a)/(b − a) − 1 ∈ [−1, 1]³` and
 //! the field is `f = Σ c_abc φ_a(t_x) φ_b(t_y) φ_c(t_z)` with `φ_k = √((2k+1)/2) L_k` and the
@@ -42,7 +47,10 @@ use crate::view::{self, ViewSpec};
 use crate::writer::{ContainerWriter, SectionOptions};
 
 /// Layout version (major, minor) written by this crate.
-pub const VERSION: (u16, u16) = (2, 0);
+///
+/// 2.1 added the quantized coefficients (`coeffs` of type `u8`); a 2.0 reader refuses such a
+/// file by the section's type, and reads every f64 or f32 file of 2.1 unchanged.
+pub const VERSION: (u16, u16) = (2, 1);
 /// `domain`: min and max corner, `f64x3` × 2.
 pub const DOMAIN: Tag = Tag::new("domain");
 /// `grid`: base cells per axis, `u32` × 3.
@@ -51,7 +59,7 @@ pub const GRID: Tag = Tag::new("grid");
 pub const LIMITS: Tag = Tag::new("limits");
 /// `nodes`: the octree with the leaf records, `u64`.
 pub const NODES: Tag = Tag::new("nodes");
-/// `coeffs`: the coefficients, `f64` or `f32`.
+/// `coeffs`: the coefficients, `f64`, `f32` or quantized (`u8`, [`QuantizedLeaf`]).
 pub const COEFFS: Tag = Tag::new("coeffs");
 /// `querymap`: query frame → field frame, `f64` × 4.
 pub const QUERY_MAP: Tag = Tag::new("querymap");
@@ -107,6 +115,195 @@ pub const fn unpack_leaf(node: u64) -> (u64, u32) {
     ((node & !LEAF_BIT) >> 8, (node & 0xff) as u32)
 }
 
+/// The exponents `(a, b, c)` of a degree-`p` leaf in shell-major order: total degree
+/// ascending, then `a`, then `b` (the order of a quantized leaf's integers).
+///
+/// ```
+/// let order: Vec<_> = seam_formats::hp_sdf::shell_major(1).collect();
+/// assert_eq!(order, [(0, 0, 0), (0, 0, 1), (0, 1, 0), (1, 0, 0)]);
+/// ```
+pub fn shell_major(p: u32) -> impl Iterator<Item = (u32, u32, u32)> {
+    (0..=p).flat_map(|s| (0..=s).flat_map(move |a| (0..=s - a).map(move |b| (a, b, s - a - b))))
+}
+
+/// Index of the coefficient `(a, b, c)` (`a + b + c ≤ p`) in the order of f64 and f32 leaves
+/// (`for a in 0..=p, for b in 0..=p−a, for c in 0..=p−a−b`).
+///
+/// ```
+/// use seam_formats::hp_sdf::coefficient_index;
+/// assert_eq!(coefficient_index(2, 0, 0, 2), 2);
+/// assert_eq!(coefficient_index(2, 0, 1, 0), 3);
+/// assert_eq!(coefficient_index(2, 2, 0, 0), 9);
+/// ```
+pub const fn coefficient_index(p: u32, a: u32, b: u32, c: u32) -> usize {
+    // Before row a: the triangles of degrees p, p−1, .., p−a+1; before column b of row a: the
+    // lines of lengths p−a+1, p−a, .., p−a−b+2.
+    let (p, a, b, c) = (p as usize, a as usize, b as usize, c as usize);
+    let mut i = 0;
+    let mut k = 0;
+    while k < a {
+        i += (p - k + 1) * (p - k + 2) / 2;
+        k += 1;
+    }
+    let mut j = 0;
+    while j < b {
+        i += p - a - j + 1;
+        j += 1;
+    }
+    i + c
+}
+
+/// Bytes of a quantized leaf's header: the step `Δ` (f32) and the two shell thresholds (u8).
+pub const QUANTIZED_HEADER: usize = 6;
+
+/// Number of coefficients of total degree below `shell`: `shell (shell+1) (shell+2) / 6`
+/// (`nc(shell − 1)`, and 0 for shell 0).
+///
+/// ```
+/// use seam_formats::hp_sdf::{coefficient_count, coefficients_below};
+/// assert_eq!(coefficients_below(0), 0);
+/// assert_eq!(coefficients_below(3), coefficient_count(2));
+/// ```
+pub const fn coefficients_below(shell: u32) -> u64 {
+    let s = shell as u64;
+    s * (s + 1) * (s + 2) / 6
+}
+
+/// One quantized leaf: coefficient `k` is `q_k Δ`, `q_k` an integer. The integers are in
+/// *shell-major* order ([`shell_major`]: total degree `a + b + c` ascending, then `a`, then
+/// `b`), so that each shell is contiguous: the shells below `wide` are stored in 32 bits, those
+/// from `wide` to below `medium` in 16 bits, the rest in 8. Bytes, little-endian: `Δ` (f32),
+/// `wide` (u8), `medium` (u8), then the 32-bit integers, the 16-bit ones and the 8-bit ones.
+///
+/// ```
+/// use seam_formats::hp_sdf::QuantizedLeaf;
+/// // Degree 1: shell 0 (one coefficient) in 32 bits, shell 1 (three) in 8 bits.
+/// let mut bytes = 0.5f32.to_le_bytes().to_vec();
+/// bytes.extend([1, 1]);
+/// bytes.extend(7i32.to_le_bytes());
+/// bytes.extend([1u8, 0xff, 2]); // (a, b, c) = (0, 0, 1), (0, 1, 0), (1, 0, 0)
+/// let leaf = QuantizedLeaf::parse(&bytes, 0, 1).unwrap();
+/// assert_eq!(leaf.len(), bytes.len() as u64);
+/// // In the coefficient order of f64 leaves: (0,0,0), (0,0,1), (0,1,0), (1,0,0).
+/// assert_eq!(leaf.coefficients(), vec![3.5, 0.5, -0.5, 1.0]);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QuantizedLeaf<'a> {
+    /// The step `Δ`: finite, ≥ 0.
+    pub step: f32,
+    /// Shells below this one are stored in 32 bits.
+    pub wide: u32,
+    /// Shells from `wide` to below this one in 16 bits; the rest in 8.
+    pub medium: u32,
+    /// The leaf's degree.
+    pub degree: u32,
+    /// The 32-bit integers (4 bytes each).
+    pub q32: &'a [u8],
+    /// The 16-bit integers.
+    pub q16: &'a [u8],
+    /// The 8-bit integers.
+    pub q8: &'a [u8],
+}
+
+impl<'a> QuantizedLeaf<'a> {
+    /// Total bytes of a leaf of `degree` with thresholds `wide ≤ medium ≤ degree + 1`.
+    pub const fn byte_len(degree: u32, wide: u32, medium: u32) -> u64 {
+        let n = coefficient_count(degree);
+        let n32 = coefficients_below(wide);
+        let n16 = coefficients_below(medium) - n32;
+        QUANTIZED_HEADER as u64 + 4 * n32 + 2 * n16 + (n - n32 - n16)
+    }
+
+    /// Reads the leaf of `degree` starting at byte `offset` of `bytes`, checking that its
+    /// thresholds are ordered and within the degree, its step finite and not negative, and
+    /// that it fits.
+    pub fn parse(
+        bytes: &'a [u8],
+        offset: u64,
+        degree: u32,
+    ) -> std::result::Result<QuantizedLeaf<'a>, String> {
+        let start = usize::try_from(offset).unwrap_or(usize::MAX);
+        let Some(&[s0, s1, s2, s3, wide, medium]) = bytes
+            .get(start..start.saturating_add(QUANTIZED_HEADER))
+            .and_then(|h| <&[u8; QUANTIZED_HEADER]>::try_from(h).ok())
+        else {
+            return Err(format!(
+                "the quantized leaf at byte {offset} has no room for its header ({} bytes)",
+                bytes.len()
+            ));
+        };
+        let step = f32::from_le_bytes([s0, s1, s2, s3]);
+        let (wide, medium) = (u32::from(wide), u32::from(medium));
+        if !(step.is_finite() && step >= 0.0) {
+            return Err(format!(
+                "the quantized leaf at byte {offset} has step {step}, expected a finite value ≥ 0"
+            ));
+        }
+        if wide > medium || medium > degree + 1 {
+            return Err(format!(
+                "the quantized leaf at byte {offset} (degree {degree}) has shell thresholds \
+                 {wide} and {medium}, expected wide ≤ medium ≤ degree + 1"
+            ));
+        }
+        let len = Self::byte_len(degree, wide, medium);
+        let end = usize::try_from(offset.saturating_add(len)).unwrap_or(usize::MAX);
+        let Some(body) = bytes.get(start + QUANTIZED_HEADER..end) else {
+            return Err(format!(
+                "the quantized leaf at byte {offset} needs {len} bytes, past the end of `coeffs` \
+                 ({} bytes)",
+                bytes.len()
+            ));
+        };
+        let n32 = 4 * coefficients_below(wide) as usize;
+        let n16 = 2 * (coefficients_below(medium) - coefficients_below(wide)) as usize;
+        let (q32, rest) = body.split_at(n32);
+        let (q16, q8) = rest.split_at(n16);
+        Ok(QuantizedLeaf {
+            step,
+            wide,
+            medium,
+            degree,
+            q32,
+            q16,
+            q8,
+        })
+    }
+
+    /// Total bytes of the leaf, header included.
+    pub fn len(&self) -> u64 {
+        Self::byte_len(self.degree, self.wide, self.medium)
+    }
+
+    /// `false`: a leaf always has its header.
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The coefficients `q Δ` in the coefficient order of f64 and f32 leaves (allocates; for
+    /// tools and tests, not the query path).
+    pub fn coefficients(&self) -> Vec<f64> {
+        let p = self.degree;
+        let ints = self
+            .q32
+            .chunks_exact(4)
+            .map(|q| i32::from_le_bytes([q[0], q[1], q[2], q[3]]))
+            .chain(
+                self.q16
+                    .chunks_exact(2)
+                    .map(|q| i32::from(i16::from_le_bytes([q[0], q[1]]))),
+            )
+            .chain(self.q8.iter().map(|&q| i32::from(q as i8)));
+        let step = f64::from(self.step);
+        let mut out = vec![0.0; coefficient_count(p) as usize];
+        for (q, (a, b, c)) in ints.zip(shell_major(p)) {
+            if let Some(slot) = out.get_mut(coefficient_index(p, a, b, c)) {
+                *slot = f64::from(q) * step;
+            }
+        }
+        out
+    }
+}
+
 /// Coefficients in the precision they are stored in.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Coeffs<'a> {
@@ -114,14 +311,17 @@ pub enum Coeffs<'a> {
     F64(&'a [f64]),
     /// Single precision (half the memory).
     F32(&'a [f32]),
+    /// Quantized leaves ([`QuantizedLeaf`]), as bytes.
+    Quantized(&'a [u8]),
 }
 
 impl Coeffs<'_> {
-    /// Number of coefficients.
+    /// Number of stored elements: coefficients for f64 and f32, bytes when quantized.
     pub fn len(&self) -> usize {
         match self {
             Coeffs::F64(c) => c.len(),
             Coeffs::F32(c) => c.len(),
+            Coeffs::Quantized(c) => c.len(),
         }
     }
 
@@ -239,15 +439,33 @@ impl<'a> HpSdfView<'a> {
         let coeffs = match info.element_type {
             ElementType::F64 => Coeffs::F64(container.section::<f64>(COEFFS)?),
             ElementType::F32 => Coeffs::F32(container.section::<f32>(COEFFS)?),
+            ElementType::U8 => Coeffs::Quantized(container.section::<u8>(COEFFS)?),
             other => {
                 return Err(invalid(
                     COEFFS,
-                    format!("holds {other}, expected f64 or f32"),
+                    format!("holds {other}, expected f64, f32 or u8 (quantized)"),
                 ));
             }
         };
-        let leaf_count = check_tree(nodes, n_base, l_max, p_max, coeffs.len() as u64)
-            .map_err(|p| invalid(NODES, p))?;
+        let leaf_count = match coeffs {
+            Coeffs::Quantized(bytes) => check_tree(
+                nodes,
+                n_base,
+                l_max,
+                p_max,
+                bytes.len() as u64,
+                |offset, degree| QuantizedLeaf::parse(bytes, offset, degree).map(|l| l.len()),
+            ),
+            _ => check_tree(
+                nodes,
+                n_base,
+                l_max,
+                p_max,
+                coeffs.len() as u64,
+                |_, degree| Ok(coefficient_count(degree)),
+            ),
+        }
+        .map_err(|p| invalid(NODES, p))?;
         let bad = match coeffs {
             Coeffs::F64(c) => c
                 .iter()
@@ -255,6 +473,8 @@ impl<'a> HpSdfView<'a> {
             Coeffs::F32(c) => c
                 .iter()
                 .position(|v| !v.is_finite() || f64::from(v.abs()) > MAGNITUDE_LIMIT),
+            // Every step is finite (checked with the tree), so |q Δ| < 2³¹ · f32::MAX < 1e48.
+            Coeffs::Quantized(_) => None,
         };
         if let Some(i) = bad {
             return Err(invalid(
@@ -333,14 +553,16 @@ impl<'a> HpSdfView<'a> {
 
 /// Checks that the nodes form one tree per root, reaching every node exactly once, with
 /// depth ≤ `l_max`, degrees ≤ `p_max`, and the leaves' coefficient ranges consecutive in
-/// depth-first order, covering exactly `n_coeffs`. Returns the number of leaves. Iterative (no
-/// recursion, so no stack overflow on hostile files); memory: one bit per node.
+/// depth-first order, covering exactly `n_coeffs`; `leaf_len(offset, degree)` is the size of
+/// a leaf (or why it is invalid). Returns the number of leaves. Iterative (no recursion, so no
+/// stack overflow on hostile files); memory: one bit per node.
 fn check_tree(
     nodes: &[u64],
     n_base: usize,
     l_max: u32,
     p_max: u32,
     n_coeffs: u64,
+    leaf_len: impl Fn(u64, u32) -> std::result::Result<u64, String>,
 ) -> std::result::Result<usize, String> {
     let mut seen_node = vec![0u64; nodes.len().div_ceil(64)];
     let mut mark = |i: usize| -> bool {
@@ -378,7 +600,7 @@ fn check_tree(
                      (the sum of the sizes of the leaves before it, depth-first)"
                 ));
             }
-            expected += coefficient_count(degree);
+            expected += leaf_len(offset, degree).map_err(|p| format!("leaf node {i}: {p}"))?;
             leaves += 1;
         } else {
             let first = usize::try_from(node).unwrap_or(usize::MAX);
@@ -419,6 +641,8 @@ pub enum CoeffsRef<'a> {
     F64(&'a [f64]),
     /// Single precision.
     F32(&'a [f32]),
+    /// Quantized leaves ([`QuantizedLeaf`]), as bytes; leaf offsets count bytes.
+    Quantized(&'a [u8]),
 }
 
 /// The parts of an hp-SDF to write.
@@ -457,6 +681,7 @@ pub fn writer<'a>(
     match parts.coeffs {
         CoeffsRef::F64(c) => w.add(COEFFS, c, o)?,
         CoeffsRef::F32(c) => w.add(COEFFS, c, o)?,
+        CoeffsRef::Quantized(c) => w.add(COEFFS, c, o)?,
     };
     w.add_owned(QUERY_MAP, parts.query_map.to_array().to_vec(), o)?;
     w.add_owned(MESH_MAP, parts.mesh_map.to_array().to_vec(), o)?;
@@ -524,6 +749,73 @@ mod tests {
         let c = Container::from_bytes(&w.to_bytes().unwrap()).unwrap();
         let err = HpSdfView::new(&c).unwrap_err();
         assert!(matches!(err, Error::UnsupportedKindVersion { .. }), "{err}");
+    }
+
+    /// A root split into 8 quantized leaves of degree 1 (`wide` 1, `medium` 2: 6 + 4 + 6 bytes
+    /// each), with `edit` applied to the bytes before writing.
+    fn quantized(edit: impl Fn(&mut Vec<u8>)) -> Result<usize> {
+        let mut bytes = Vec::new();
+        let mut nodes = vec![1u64];
+        for i in 0..8u64 {
+            nodes.push(pack_leaf(bytes.len() as u64, 1));
+            bytes.extend(0.25f32.to_le_bytes());
+            bytes.extend([1, 2]);
+            bytes.extend((i as i32 - 4).to_le_bytes());
+            bytes.extend([1i16, -2, 3].iter().flat_map(|v| v.to_le_bytes()));
+        }
+        assert_eq!(bytes.len(), 8 * 16);
+        edit(&mut bytes);
+        let parts = HpSdfParts {
+            domain: Aabb::new([-1.0; 3], [1.0; 3]),
+            grid: [1, 1, 1],
+            limits: [4, 3],
+            nodes: &nodes,
+            coeffs: CoeffsRef::Quantized(&bytes),
+            query_map: FrameMap::IDENTITY,
+            mesh_map: FrameMap::IDENTITY,
+        };
+        let bytes = writer(&parts, &Manifest::new("hp-sdf"), SectionOptions::RAW)?.to_bytes()?;
+        let c = Container::from_bytes(&bytes)?;
+        let v = HpSdfView::new(&c)?;
+        let Coeffs::Quantized(q) = v.coeffs() else {
+            panic!("not quantized");
+        };
+        let leaf = QuantizedLeaf::parse(q, 16, 1).unwrap();
+        assert_eq!(leaf.coefficients(), vec![-0.75, 0.25, -0.5, 0.75]);
+        Ok(v.leaf_count())
+    }
+
+    #[test]
+    fn quantized_leaves_open_and_damage_is_refused() {
+        assert_eq!(quantized(|_| {}).unwrap(), 8);
+        let refused = |edit: &dyn Fn(&mut Vec<u8>), why: &str| {
+            let err = quantized(edit).unwrap_err().to_string();
+            assert!(err.contains(why), "expected `{why}`, got: {err}");
+        };
+        // A NaN or negative step.
+        refused(
+            &|b| b[16..20].copy_from_slice(&f32::NAN.to_le_bytes()),
+            "step NaN",
+        );
+        refused(
+            &|b| b[16..20].copy_from_slice(&(-1f32).to_le_bytes()),
+            "step -1",
+        );
+        // Thresholds out of order or beyond the degree (they change the leaf's size).
+        refused(&|b| b[20] = 3, "thresholds 3 and 2");
+        refused(&|b| b[21] = 3, "thresholds 1 and 3");
+        refused(
+            &|b| b[20..22].copy_from_slice(&[2, 1]),
+            "thresholds 2 and 1",
+        );
+        // A valid leaf of another size (all in 32 bits, or shell 1 in 8) shifts the next
+        // leaf's start.
+        refused(&|b| b[20] = 2, "starts at coefficient 32, expected 38");
+        refused(&|b| b[21] = 1, "starts at coefficient 32, expected 29");
+        // The last leaf cut short, or bytes left over.
+        refused(&|b| b.truncate(127), "past the end");
+        refused(&|b| b.truncate(8 * 16 - 14), "no room for its header");
+        refused(&|b| b.push(0), "has 129");
     }
 
     fn refused(nodes: &[u64], n_coeffs: usize, why: &str) {
