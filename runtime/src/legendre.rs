@@ -11,6 +11,8 @@
 //! derivative recurrence `L'_k = L'_{k−2} + (2k−1) L_{k−1}` evaluate all degrees `0..=p` in
 //! `O(p)`, sharing the terms between value and gradient (Table 5.1).
 
+use seam_formats::hp_sdf::{QuantizedLeaf, coefficient_index};
+
 /// Highest degree the fixed-size evaluation buffers hold.
 pub const MAX_DEGREE: usize = 32;
 
@@ -387,9 +389,258 @@ pub fn eval_leaf_with_gradient<C: Copy + Into<f64>>(
     }
 }
 
+/// The integers of a quantized leaf (`seam_formats::hp_sdf::QuantizedLeaf`) as f64, in the
+/// leaf's shell-major order; `NC` must be the leaf's coefficient count (missing integers are 0).
+#[inline(always)]
+fn decode_quantized<const NC: usize>(leaf: &QuantizedLeaf<'_>) -> [f64; NC] {
+    let mut c = [0.0; NC];
+    let n32 = leaf.q32.len() / 4;
+    let n16 = leaf.q16.len() / 2;
+    for (d, q) in c.iter_mut().zip(leaf.q32.chunks_exact(4)) {
+        *d = f64::from(i32::from_le_bytes([q[0], q[1], q[2], q[3]]));
+    }
+    let rest = c.get_mut(n32..).unwrap_or(&mut []);
+    for (d, q) in rest.iter_mut().zip(leaf.q16.chunks_exact(2)) {
+        *d = f64::from(i16::from_le_bytes([q[0], q[1]]));
+    }
+    let rest = c.get_mut(n32 + n16..).unwrap_or(&mut []);
+    for (d, &q) in rest.iter_mut().zip(leaf.q8) {
+        *d = f64::from(q as i8);
+    }
+    c
+}
+
+/// Where each coefficient of a degree-`p` leaf's shell-major order (`seam_formats::hp_sdf::
+/// shell_major`) goes in the order of f64 leaves; `NC = nc(p)`.
+const fn shell_major_to_lex<const NC: usize>(p: usize) -> [usize; NC] {
+    let mut out = [0; NC];
+    let mut k = 0;
+    let mut s = 0;
+    while s <= p {
+        let mut a = 0;
+        while a <= s {
+            let mut b = 0;
+            while b <= s - a {
+                out[k] = coefficient_index(p as u32, a as u32, b as u32, (s - a - b) as u32);
+                k += 1;
+                b += 1;
+            }
+            a += 1;
+        }
+        s += 1;
+    }
+    out
+}
+
+/// The decoded integers of a quantized leaf of degree `N − 1` in the order of f64 leaves: the
+/// permutation has constant indices, so after inlining it costs no more than reading the
+/// shell-major buffer in a different order.
+#[inline(always)]
+fn quantized_lex<const N: usize, const NC: usize>(leaf: &QuantizedLeaf<'_>) -> [f64; NC] {
+    let perm = const {
+        assert!(NC == coefficient_count(N - 1));
+        shell_major_to_lex::<NC>(N - 1)
+    };
+    let shell_major = decode_quantized::<NC>(leaf);
+    let mut lex = [0.0; NC];
+    for (k, &i) in perm.iter().enumerate() {
+        lex[i] = shell_major[k];
+    }
+    lex
+}
+
+#[inline(always)]
+fn quantized_fixed<const N: usize, const NC: usize>(leaf: &QuantizedLeaf<'_>, t: [f64; 3]) -> f64 {
+    sum_fixed::<N, f64>(&quantized_lex::<N, NC>(leaf), t) * f64::from(leaf.step)
+}
+
+#[inline(always)]
+fn quantized_with_gradient_fixed<const N: usize, const NC: usize>(
+    leaf: &QuantizedLeaf<'_>,
+    t: [f64; 3],
+) -> (f64, [f64; 3]) {
+    let (f, g) = sum_with_gradient_fixed::<N, f64>(&quantized_lex::<N, NC>(leaf), t);
+    let step = f64::from(leaf.step);
+    (f * step, g.map(|v| v * step))
+}
+
+/// Degrees above 15: the integers one by one in shell-major order, each with its three basis
+/// values (`v` and `d` hold values and derivatives per axis; without `d`, no gradient).
+fn quantized_general(
+    leaf: &QuantizedLeaf<'_>,
+    v: &[[f64; MAX_DEGREE + 1]; 3],
+    d: Option<&[[f64; MAX_DEGREE + 1]; 3]>,
+) -> (f64, [f64; 3]) {
+    let p = (leaf.degree as usize).min(MAX_DEGREE);
+    let ints = leaf
+        .q32
+        .chunks_exact(4)
+        .map(|q| i32::from_le_bytes([q[0], q[1], q[2], q[3]]))
+        .chain(
+            leaf.q16
+                .chunks_exact(2)
+                .map(|q| i32::from(i16::from_le_bytes([q[0], q[1]]))),
+        )
+        .chain(leaf.q8.iter().map(|&q| i32::from(q as i8)));
+    let abc = (0..=p)
+        .flat_map(|s| (0..=s).flat_map(move |a| (0..=s - a).map(move |b| (a, b, s - a - b))));
+    let (mut f, mut g) = (0.0, [0.0; 3]);
+    for (q, (a, b, c)) in ints.zip(abc) {
+        let q = f64::from(q);
+        f += q * v[0][a] * v[1][b] * v[2][c];
+        if let Some(d) = d {
+            g[0] += q * d[0][a] * v[1][b] * v[2][c];
+            g[1] += q * v[0][a] * d[1][b] * v[2][c];
+            g[2] += q * v[0][a] * v[1][b] * d[2][c];
+        }
+    }
+    let step = f64::from(leaf.step);
+    (f * step, g.map(|x| x * step))
+}
+
+/// [`eval_leaf`] for a quantized leaf (its degree is `leaf.degree`, at most [`MAX_DEGREE`]
+/// evaluated; code specialized for degrees 0 to 15).
+///
+/// ```
+/// use seam_formats::hp_sdf::{QuantizedLeaf, coefficient_index};
+/// use seam_runtime::legendre::{eval_leaf, eval_leaf_quantized};
+/// let mut bytes = 0.125f32.to_le_bytes().to_vec();
+/// bytes.extend([1, 2]); // shell 0 in 32 bits, shell 1 in 16, shell 2 in 8
+/// bytes.extend(9i32.to_le_bytes());
+/// bytes.extend([-3i16, 5, 7].iter().flat_map(|q| q.to_le_bytes()));
+/// bytes.extend([1u8, 2, 3, 4, 5, 0xfa]);
+/// let leaf = QuantizedLeaf::parse(&bytes, 0, 2).unwrap();
+/// let t = [0.3, -0.2, 0.7];
+/// let f = eval_leaf_quantized(&leaf, t);
+/// assert!((f - eval_leaf(2, &leaf.coefficients(), t)).abs() < 1e-14);
+/// ```
+#[inline]
+pub fn eval_leaf_quantized(leaf: &QuantizedLeaf<'_>, t: [f64; 3]) -> f64 {
+    match leaf.degree {
+        0 => quantized_fixed::<1, 1>(leaf, t),
+        1 => quantized_fixed::<2, 4>(leaf, t),
+        2 => quantized_fixed::<3, 10>(leaf, t),
+        3 => quantized_fixed::<4, 20>(leaf, t),
+        4 => quantized_fixed::<5, 35>(leaf, t),
+        5 => quantized_fixed::<6, 56>(leaf, t),
+        6 => quantized_fixed::<7, 84>(leaf, t),
+        7 => quantized_fixed::<8, 120>(leaf, t),
+        8 => quantized_fixed::<9, 165>(leaf, t),
+        9 => quantized_fixed::<10, 220>(leaf, t),
+        10 => quantized_fixed::<11, 286>(leaf, t),
+        11 => quantized_fixed::<12, 364>(leaf, t),
+        12 => quantized_fixed::<13, 455>(leaf, t),
+        13 => quantized_fixed::<14, 560>(leaf, t),
+        14 => quantized_fixed::<15, 680>(leaf, t),
+        15 => quantized_fixed::<16, 816>(leaf, t),
+        p => {
+            let p = (p as usize).min(MAX_DEGREE);
+            let mut v = [[0.0; MAX_DEGREE + 1]; 3];
+            for a in 0..3 {
+                eval(p, t[a], &mut v[a]);
+            }
+            quantized_general(leaf, &v, None).0
+        }
+    }
+}
+
+/// [`eval_leaf_with_gradient`] for a quantized leaf.
+#[inline]
+pub fn eval_leaf_quantized_with_gradient(leaf: &QuantizedLeaf<'_>, t: [f64; 3]) -> (f64, [f64; 3]) {
+    match leaf.degree {
+        0 => quantized_with_gradient_fixed::<1, 1>(leaf, t),
+        1 => quantized_with_gradient_fixed::<2, 4>(leaf, t),
+        2 => quantized_with_gradient_fixed::<3, 10>(leaf, t),
+        3 => quantized_with_gradient_fixed::<4, 20>(leaf, t),
+        4 => quantized_with_gradient_fixed::<5, 35>(leaf, t),
+        5 => quantized_with_gradient_fixed::<6, 56>(leaf, t),
+        6 => quantized_with_gradient_fixed::<7, 84>(leaf, t),
+        7 => quantized_with_gradient_fixed::<8, 120>(leaf, t),
+        8 => quantized_with_gradient_fixed::<9, 165>(leaf, t),
+        9 => quantized_with_gradient_fixed::<10, 220>(leaf, t),
+        10 => quantized_with_gradient_fixed::<11, 286>(leaf, t),
+        11 => quantized_with_gradient_fixed::<12, 364>(leaf, t),
+        12 => quantized_with_gradient_fixed::<13, 455>(leaf, t),
+        13 => quantized_with_gradient_fixed::<14, 560>(leaf, t),
+        14 => quantized_with_gradient_fixed::<15, 680>(leaf, t),
+        15 => quantized_with_gradient_fixed::<16, 816>(leaf, t),
+        p => {
+            let p = (p as usize).min(MAX_DEGREE);
+            let mut v = [[0.0; MAX_DEGREE + 1]; 3];
+            let mut d = [[0.0; MAX_DEGREE + 1]; 3];
+            for a in 0..3 {
+                eval_with_derivative(p, t[a], &mut v[a], &mut d[a]);
+            }
+            quantized_general(leaf, &v, Some(&d))
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Quantized leaves of every degree (the fixed-size paths and the general one beyond 15)
+    /// and every split into 32-, 16- and 8-bit shells evaluate like their decoded coefficients.
+    #[test]
+    fn quantized_leaves_evaluate_like_their_coefficients() {
+        let mut state = 0x1234_5678_9abc_def1u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for degree in 0..=18u32 {
+            for (wide, medium) in [
+                (0, 0),
+                (1, 1),
+                (1, degree + 1),
+                (degree / 2, degree / 2 + 1),
+                (degree + 1, degree + 1),
+            ] {
+                let (wide, medium) = (
+                    wide.min(degree + 1),
+                    medium.min(degree + 1).max(wide.min(degree + 1)),
+                );
+                let mut bytes = 0.001f32.to_le_bytes().to_vec();
+                bytes.extend([wide as u8, medium as u8]);
+                let n32 = seam_formats::hp_sdf::coefficients_below(wide) as usize;
+                let n16 = seam_formats::hp_sdf::coefficients_below(medium) as usize - n32;
+                let n = coefficient_count(degree as usize);
+                for _ in 0..n32 {
+                    bytes.extend((next() as i32 >> 8).to_le_bytes());
+                }
+                for _ in 0..n16 {
+                    bytes.extend((next() as i16).to_le_bytes());
+                }
+                for _ in 0..n - n32 - n16 {
+                    bytes.push(next() as u8);
+                }
+                let leaf = QuantizedLeaf::parse(&bytes, 0, degree).unwrap();
+                let c = leaf.coefficients();
+                for _ in 0..5 {
+                    let t =
+                        [0, 1, 2].map(|_| (next() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0);
+                    let f = eval_leaf(degree as usize, &c, t);
+                    let (fg, g) = eval_leaf_with_gradient(degree as usize, &c, t);
+                    let scale = 1.0 + f.abs();
+                    assert!(
+                        (eval_leaf_quantized(&leaf, t) - f).abs() < 1e-10 * scale,
+                        "degree {degree}"
+                    );
+                    let (fq, gq) = eval_leaf_quantized_with_gradient(&leaf, t);
+                    assert!((fq - fg).abs() < 1e-10 * scale, "degree {degree}");
+                    for a in 0..3 {
+                        assert!(
+                            (gq[a] - g[a]).abs() < 1e-9 * (1.0 + g[a].abs()),
+                            "degree {degree}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 
     /// Gauss–Legendre-free check of orthonormality: composite Simpson with many panels.
     #[test]

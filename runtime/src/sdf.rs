@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
-use seam_formats::hp_sdf::{Coeffs, FrameMap, HpSdfView, LEAF_BIT, unpack_leaf};
+use seam_formats::hp_sdf::{Coeffs, FrameMap, HpSdfView, LEAF_BIT, QuantizedLeaf, unpack_leaf};
 use seam_formats::{Aabb, Container, Result};
 use yoke::{Yoke, Yokeable};
 
@@ -87,9 +87,26 @@ impl<'a> HpSdfRef<'a> {
         self.leaf_count
     }
 
-    /// Number of coefficients.
+    /// Number of coefficients (counted from the leaves' degrees when they are quantized).
     pub fn coefficient_count(&self) -> usize {
-        self.coeffs.len()
+        match self.coeffs {
+            Coeffs::Quantized(_) => self
+                .nodes
+                .iter()
+                .filter(|&&n| n & LEAF_BIT != 0)
+                .map(|&n| legendre::coefficient_count(unpack_leaf(n).1 as usize))
+                .sum(),
+            c => c.len(),
+        }
+    }
+
+    /// Bytes the coefficients take.
+    pub fn coefficient_bytes(&self) -> usize {
+        match self.coeffs {
+            Coeffs::F64(c) => 8 * c.len(),
+            Coeffs::F32(c) => 4 * c.len(),
+            Coeffs::Quantized(c) => c.len(),
+        }
     }
 
     /// The signed distance at `p` (query frame, the asset's own units).
@@ -220,6 +237,9 @@ impl<'a> HpSdfRef<'a> {
         match self.coeffs {
             Coeffs::F64(c) => legendre::eval_leaf(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t),
             Coeffs::F32(c) => legendre::eval_leaf(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t),
+            // Validated at open: a leaf that does not parse cannot occur; 0 rather than a panic.
+            Coeffs::Quantized(b) => QuantizedLeaf::parse(b, l.offset as u64, l.degree as u32)
+                .map_or(0.0, |leaf| legendre::eval_leaf_quantized(&leaf, l.t)),
         }
     }
 
@@ -233,6 +253,10 @@ impl<'a> HpSdfRef<'a> {
             Coeffs::F32(c) => {
                 legendre::eval_leaf_with_gradient(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t)
             }
+            Coeffs::Quantized(b) => QuantizedLeaf::parse(b, l.offset as u64, l.degree as u32)
+                .map_or((0.0, [0.0; 3]), |leaf| {
+                    legendre::eval_leaf_quantized_with_gradient(&leaf, l.t)
+                }),
         };
         // d/dx = (dt/dx) d/dt with dt/dx = 2 / (leaf size) = `scale`.
         (f, [g[0] * l.scale[0], g[1] * l.scale[1], g[2] * l.scale[2]])
