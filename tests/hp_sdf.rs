@@ -9,6 +9,7 @@ use seam_bake::mesh::TriangleMesh;
 use seam_bake::quadrature::GaussLegendre;
 use seam_bake::sdf_bake::{self, Precision, SdfBakeError, SdfBakeOptions, uniform_points};
 use seam_bake::shapes::Shape;
+use seam_formats::hp_sdf::FrameMap;
 use seam_formats::{Aabb, Container};
 use seam_runtime::sdf::HpSdfRef;
 use seam_tests::{hp_bytes, rms_options, shared_meshes};
@@ -270,6 +271,85 @@ fn single_precision_costs_little_accuracy() {
     assert!((r32 - r64).abs() < 1e-6, "f64 RMS {r64}, f32 RMS {r32}");
 }
 
+/// Quantized coefficients: far fewer bytes than f32, the RMS error up by about the 0.5 % the
+/// noise level implies, and the runtime's integer evaluation equal to the f64 evaluation of the
+/// decoded coefficients (value and gradient).
+#[test]
+fn quantized_coefficients_cost_little_accuracy_in_much_less_memory() {
+    use seam_formats::hp_sdf::{Coeffs, HpSdfView, LEAF_BIT, QuantizedLeaf, unpack_leaf};
+    for shape in [Shape::sphere(), Shape::torus(), Shape::capsule()] {
+        let b = shape.bounds();
+        let domain = Aabb::new(b.min.map(|v| v - 0.2), b.max.map(|v| v + 0.2));
+        let exact = |p: [f64; 3]| shape.distance(p);
+        let o = HpOptions {
+            estimate: ErrorEstimate::Residual,
+            alpha: 1.5,
+            truncation: 0.7,
+            ..rms_options(2e-4, &domain)
+        };
+        let (b32, field) = hp_bytes(&exact, domain, &o, Precision::F32);
+        let write = |field: &seam_bake::hp_fit::HpField, precision| {
+            sdf_bake::with_writer(
+                field,
+                FrameMap::IDENTITY,
+                FrameMap::IDENTITY,
+                precision,
+                &seam_formats::Manifest::new("hp-sdf"),
+                |w| w.to_bytes(),
+            )
+            .unwrap()
+        };
+        let bq = write(&field, Precision::Quantized);
+        let (c32, cq) = (
+            Container::from_bytes(&b32).unwrap(),
+            Container::from_bytes(&bq).unwrap(),
+        );
+        let (s32, sq) = (HpSdfRef::new(&c32).unwrap(), HpSdfRef::new(&cq).unwrap());
+        let (r32, _) = errors(&s32, &exact, &domain, 20_000);
+        let (rq, _) = errors(&sq, &exact, &domain, 20_000);
+        let ratio = sq.coefficient_bytes() as f64 / s32.coefficient_bytes() as f64;
+        println!(
+            "{}: {} leaves, coefficient bytes f32 {} → quantized {} ({ratio:.2}), RMS {r32:.4e} → {rq:.4e} ({:+.2} %)",
+            shape.name(),
+            field.leaf_count(),
+            s32.coefficient_bytes(),
+            sq.coefficient_bytes(),
+            100.0 * (rq / r32 - 1.0)
+        );
+        assert_eq!(sq.coefficient_count(), field.coeffs.len());
+        assert!(ratio < 0.5, "{}: quantized/f32 bytes {ratio}", shape.name());
+        assert!(
+            rq > r32 * 0.999 && rq < r32 * 1.02,
+            "{}: RMS {r32} → {rq}",
+            shape.name()
+        );
+        // The decoded coefficients as an f64 field give the same values and gradients.
+        let view = HpSdfView::new(&cq).unwrap();
+        let Coeffs::Quantized(qbytes) = view.coeffs() else {
+            panic!("not quantized")
+        };
+        let mut decoded = field.clone();
+        for (node, qnode) in field.nodes.iter().zip(view.nodes()) {
+            if node & LEAF_BIT != 0 {
+                let (offset, degree) = unpack_leaf(*node);
+                let leaf = QuantizedLeaf::parse(qbytes, unpack_leaf(*qnode).0, degree).unwrap();
+                let c = leaf.coefficients();
+                decoded.coeffs[offset as usize..offset as usize + c.len()].copy_from_slice(&c);
+            }
+        }
+        assert_ne!(decoded.coeffs, field.coeffs);
+        let cd = Container::from_bytes(&write(&decoded, Precision::F64)).unwrap();
+        let sd = HpSdfRef::new(&cd).unwrap();
+        for p in uniform_points(&domain, 2000, 9) {
+            let p = Point3::from(p);
+            let ((fq, gq), (fd, gd)) = (sq.distance_and_gradient(&p), sd.distance_and_gradient(&p));
+            assert!((fq - fd).abs() < 1e-12, "{fq} vs {fd}");
+            assert!((gq - gd).norm() < 1e-9, "{gq} vs {gd}");
+            assert_eq!(sq.distance(&p), fq);
+        }
+    }
+}
+
 #[test]
 fn bakes_are_deterministic_across_thread_counts() {
     let shape = Shape::torus();
@@ -293,7 +373,17 @@ fn bakes_are_deterministic_across_thread_counts() {
                 alpha,
                 ..rms_options(1e-3, &domain)
             };
-            pool.install(|| hp_bytes(&exact, domain, &o, Precision::F64).0)
+            let (bytes, field) = pool.install(|| hp_bytes(&exact, domain, &o, Precision::F64));
+            let quantized = sdf_bake::with_writer(
+                &field,
+                FrameMap::IDENTITY,
+                FrameMap::IDENTITY,
+                Precision::Quantized,
+                &seam_formats::Manifest::new("hp-sdf"),
+                |w| w.to_bytes(),
+            )
+            .unwrap();
+            (bytes, quantized)
         })
     };
     let one = bake(1);

@@ -37,6 +37,7 @@
     warn(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod coefficient_quantization;
 pub mod continuity;
 pub mod degree_truncation;
 pub mod density_bake;

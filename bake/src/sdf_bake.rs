@@ -10,6 +10,7 @@
 use seam_formats::hp_sdf::{self, CoeffsRef, FrameMap, HpSdfParts};
 use seam_formats::{Aabb, ContainerWriter, Manifest, SectionOptions};
 
+use crate::coefficient_quantization::{self, QuantizedField};
 use crate::continuity::{self, ContinuityReport};
 use crate::distance::{MeshDistance, SignMode};
 use crate::hp_fit::{self, HpError, HpField, HpOptions, Progress, SignedDistance};
@@ -24,6 +25,9 @@ pub enum Precision {
     F64,
     /// 4 bytes per coefficient: half the memory, ~1e-7 relative rounding.
     F32,
+    /// hp-SDF only: integers of 32, 16 or 8 bits by shell with a step per leaf, about 40 % of
+    /// f32's memory for 0.5 % more RMS error ([`crate::coefficient_quantization`]).
+    Quantized,
 }
 
 /// Everything that decides a bake.
@@ -250,6 +254,20 @@ pub fn verify(
     }
 }
 
+/// Bytes of the field as stored in `precision`: the nodes and the coefficients.
+pub fn field_bytes(field: &HpField, precision: Precision) -> usize {
+    let coeffs = match precision {
+        Precision::F64 => 8 * field.coeffs.len(),
+        Precision::F32 => 4 * field.coeffs.len(),
+        Precision::Quantized => {
+            coefficient_quantization::quantize(field, coefficient_quantization::noise_for(field))
+                .bytes
+                .len()
+        }
+    };
+    coeffs + 8 * field.nodes.len()
+}
+
 /// `n` points drawn uniformly from `domain` by a fixed xorshift generator.
 pub fn uniform_points(domain: &Aabb, n: usize, seed: u64) -> Vec<[f64; 3]> {
     let mut s = seed | 1;
@@ -275,18 +293,28 @@ pub fn with_writer<R>(
     f: impl FnOnce(ContainerWriter<'_>) -> Result<R, seam_formats::Error>,
 ) -> Result<R, seam_formats::Error> {
     let single: Vec<f32>;
+    let quantized: QuantizedField;
+    let mut nodes = &field.nodes;
     let coeffs = match precision {
         Precision::F64 => CoeffsRef::F64(&field.coeffs),
         Precision::F32 => {
             single = field.coeffs.iter().map(|&c| c as f32).collect();
             CoeffsRef::F32(&single)
         }
+        Precision::Quantized => {
+            quantized = coefficient_quantization::quantize(
+                field,
+                coefficient_quantization::noise_for(field),
+            );
+            nodes = &quantized.nodes;
+            CoeffsRef::Quantized(&quantized.bytes)
+        }
     };
     let parts = HpSdfParts {
         domain: field.domain,
         grid: field.grid,
         limits: field.limits,
-        nodes: &field.nodes,
+        nodes,
         coeffs,
         query_map,
         mesh_map,

@@ -732,3 +732,60 @@ fn bake_sdf_refuses_a_quadrature_rule_beyond_its_limit() {
         assert!(!dir.path().join("spot.seam").exists());
     }
 }
+
+#[test]
+fn bake_sdf_quantized_is_smaller_and_answers_like_f32() {
+    let Some(meshes) = shared_meshes() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let bake = |precision: &str| {
+        let name = format!("spot-{precision}.seam");
+        let out = seam_in(
+            dir.path(),
+            &[],
+            &[
+                "bake",
+                "sdf",
+                meshes.join("spot.obj").to_str().unwrap(),
+                "-o",
+                &name,
+                "--tolerance",
+                "1e-3",
+                "--precision",
+                precision,
+                "--verify",
+                "2000",
+            ],
+        );
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let path = dir.path().join(&name);
+        assert!(seam(&["verify", path.to_str().unwrap()]).status.success());
+        path
+    };
+    let (f32_file, quantized) = (bake("f32"), bake("quantized"));
+    let (a, b) = (
+        std::fs::metadata(&f32_file).unwrap().len(),
+        std::fs::metadata(&quantized).unwrap().len(),
+    );
+    assert!(b * 10 < a * 6, "quantized {b} bytes, f32 {a}");
+    // The manifest says how it was stored and with what noise.
+    let c = seam_formats::Container::open(&quantized).unwrap();
+    let params = &c.manifest().parameters;
+    assert_eq!(params["precision"], "quantized");
+    let noise = params["quantization_noise_rms"].as_f64().unwrap();
+    assert!(noise > 0.0 && noise < 1e-3, "{noise}");
+    // The same points answer alike: the two differ by the rounding noise (σ ≈ 1e-4 in the
+    // normalized frame; spot's mesh units are close to it).
+    let input = "0 0 0\n0.3 0.2 -0.1\n1 1 1\n-0.4 0.5 0.2\n";
+    for (x, y) in query(&f32_file, input, true)
+        .iter()
+        .zip(&query(&quantized, input, true))
+    {
+        assert!((x[0] - y[0]).abs() < 2e-3, "{x:?} vs {y:?}");
+        assert!(
+            (x[1] - y[1]).abs() + (x[2] - y[2]).abs() + (x[3] - y[3]).abs() < 0.1,
+            "{x:?} vs {y:?}"
+        );
+    }
+}

@@ -47,6 +47,9 @@ pub(crate) enum CoeffPrecisionArg {
     F64,
     /// 4 bytes per coefficient (half the memory, ~1e-7 relative rounding).
     F32,
+    /// Integers of 32, 16 or 8 bits by degree shell, a step per leaf: about 40 % of f32's
+    /// memory; the rounding noise is 10 % of the estimated RMS error (adds 0.5 % to it).
+    Quantized,
 }
 
 #[derive(Debug, clap::Args)]
@@ -210,6 +213,7 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         precision: match args.precision {
             CoeffPrecisionArg::F64 => Precision::F64,
             CoeffPrecisionArg::F32 => Precision::F32,
+            CoeffPrecisionArg::Quantized => Precision::Quantized,
         },
         continuity: args.continuity,
         verify_samples: args.verify,
@@ -327,6 +331,8 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         "normalize": args.normalize,
         "weld": args.weld,
         "precision": format!("{:?}", args.precision).to_lowercase(),
+        "quantization_noise_rms": (baked.precision == Precision::Quantized)
+            .then(|| seam_bake::coefficient_quantization::noise_for(&baked.field)),
         "continuity_beta": args.continuity,
         "batch_size": options.hp.batch_size,
         "mesh_to_normalized": { "scale": baked.mesh_map.scale, "translation": baked.mesh_map.translation },
@@ -337,15 +343,11 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         "threads": args.threads,
         "verify": args.verify,
     }));
-    let coeff_bytes = match baked.precision {
-        Precision::F64 => 8,
-        Precision::F32 => 4,
-    };
     manifest.stats = object(json!({
         "leaves": f.leaf_count(),
         "nodes": f.nodes.len(),
         "coefficients": f.coeffs.len(),
-        "field_bytes": f.coeffs.len() * coeff_bytes + f.nodes.len() * 8,
+        "field_bytes": sdf_bake::field_bytes(f, baked.precision),
         "estimated_error": s.estimated_error,
         "estimated_error_unweighted": s.unweighted_error,
         "estimated_rms": (s.unweighted_error / f.domain.extent().iter().product::<f64>()).sqrt(),
