@@ -5,7 +5,8 @@
 //! ```
 //!
 //! EXPERIMENT is one of `convergence`, `table52`, `table51`, `quadrature`, `precision`,
-//! `continuity`, `dense`, `truncation`, `alpha`, `breakdown` (not in `all`) or `all`; MESH_DIR defaults to `../shared/assets/meshes`.
+//! `continuity`, `dense`, `truncation`, `alpha`, `breakdown`, `estimate`, `quantized` (these
+//! three not in `all`) or `all`; MESH_DIR defaults to `../shared/assets/meshes`.
 //! Markdown goes to standard output, plots to `docs/results/*.png`.
 
 use std::path::{Path, PathBuf};
@@ -58,6 +59,9 @@ fn main() -> Res {
     }
     if what == "breakdown" {
         breakdown(&meshes)?;
+    }
+    if what == "quantized" {
+        quantized(&meshes)?;
     }
     if what == "estimate" {
         estimate(&meshes)?;
@@ -125,11 +129,7 @@ fn container(field: &HpField, precision: Precision) -> Res<Container> {
 
 /// Bytes the field's sections take (coefficients, leaves, nodes).
 fn field_bytes(field: &HpField, precision: Precision) -> usize {
-    let c = match precision {
-        Precision::F64 => 8,
-        Precision::F32 => 4,
-    };
-    field.coeffs.len() * c + field.nodes.len() * 8
+    sdf_bake::field_bytes(field, precision)
 }
 
 /// True RMS and max error against `exact` on `n` uniform points (in parallel).
@@ -377,47 +377,7 @@ fn dense(meshes: &Path) -> Res {
         let sdf = HpSdfRef::new(&c)?;
         let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 200_000);
         let (v, _) = query_times(&sdf, &m.domain);
-        // Cells along the longest axis such that the node count × 4 bytes ≥ the hp bytes.
-        let e = m.domain.extent();
-        let longest = e[0].max(e[1]).max(e[2]);
-        let mut cells = 8u32;
-        loop {
-            let n = e.map(|l| ((l / longest * f64::from(cells)).round().max(1.0) + 1.0) as usize);
-            if n[0] * n[1] * n[2] * 4 >= bytes {
-                break;
-            }
-            cells += 1;
-        }
-        let g = bake_dense_grid(
-            &|p| m.distance.distance(p),
-            m.domain,
-            cells,
-            grid::Precision::F32,
-        )?;
-        let gbytes = g
-            .writer(
-                &g.manifest("bunny", Default::default()),
-                SectionOptions::RAW,
-            )?
-            .to_bytes()?;
-        let gc = Container::from_bytes(&gbytes)?;
-        let field = DenseGridField::from_container(&gc)?;
-        let pts = uniform_points(&m.domain, 200_000, 0xabcdef);
-        let (mut se, mut gmax) = (0.0, 0.0f64);
-        for p in &pts {
-            let e = field.value(&Point3::from(*p)).unwrap_or(f64::NAN) - m.distance.distance(*p);
-            se += e * e;
-            gmax = gmax.max(e.abs());
-        }
-        let grms = (se / pts.len() as f64).sqrt();
-        let qp: Vec<Point3<f64>> = uniform_points(&m.domain, 1 << 20, 77)
-            .into_iter()
-            .map(Point3::from)
-            .collect();
-        let gv = time_ns(qp.len(), 9, || {
-            qp.iter().filter_map(|p| field.value(p)).sum()
-        });
-        let nodes = g.nodes;
+        let (nodes, grms, gmax, gv) = dense_grid_of(&m, bytes)?;
         println!(
             "| RMS target {target:.0e}{}{}, {} leaves | {bytes} | {rms:.3e} | {max:.3e} | {v:.0} | {}×{}×{} | {} | {grms:.3e} | {gmax:.3e} | {gv:.0} | {:.1} |",
             if truncation < 1.0 {
@@ -431,6 +391,119 @@ fn dense(meshes: &Path) -> Res {
             nodes[1],
             nodes[2],
             nodes[0] as usize * nodes[1] as usize * nodes[2] as usize * 4,
+            grms / rms
+        );
+    }
+    Ok(())
+}
+
+/// The dense f32 grid over `m`'s domain with at least `bytes` bytes of samples: its nodes per
+/// axis, true RMS and max error on 200k uniform points, and its value query time (ns).
+fn dense_grid_of(m: &Normalized, bytes: usize) -> Res<([u32; 3], f64, f64, f64)> {
+    // Cells along the longest axis such that the node count × 4 bytes ≥ the hp bytes.
+    let e = m.domain.extent();
+    let longest = e[0].max(e[1]).max(e[2]);
+    let mut cells = 8u32;
+    loop {
+        let n = e.map(|l| ((l / longest * f64::from(cells)).round().max(1.0) + 1.0) as usize);
+        if n[0] * n[1] * n[2] * 4 >= bytes {
+            break;
+        }
+        cells += 1;
+    }
+    let g = bake_dense_grid(
+        &|p| m.distance.distance(p),
+        m.domain,
+        cells,
+        grid::Precision::F32,
+    )?;
+    let gbytes = g
+        .writer(
+            &g.manifest("bunny", Default::default()),
+            SectionOptions::RAW,
+        )?
+        .to_bytes()?;
+    let gc = Container::from_bytes(&gbytes)?;
+    let field = DenseGridField::from_container(&gc)?;
+    let pts = uniform_points(&m.domain, 200_000, 0xabcdef);
+    let (mut se, mut gmax) = (0.0, 0.0f64);
+    for p in &pts {
+        let e = field.value(&Point3::from(*p)).unwrap_or(f64::NAN) - m.distance.distance(*p);
+        se += e * e;
+        gmax = gmax.max(e.abs());
+    }
+    let grms = (se / pts.len() as f64).sqrt();
+    let qp: Vec<Point3<f64>> = uniform_points(&m.domain, 1 << 20, 77)
+        .into_iter()
+        .map(Point3::from)
+        .collect();
+    let gv = time_ns(qp.len(), 9, || {
+        qp.iter().filter_map(|p| field.value(p)).sum()
+    });
+    Ok((g.nodes, grms, gmax, gv))
+}
+
+/// Quantized coefficients (`coefficient_quantization`) against f32 on the same fields: the
+/// residual estimate, α = 1.5, truncation 0.7, bunny, at the RMS targets of `QUANT_TARGETS`
+/// (comma-separated; default 2e-4 and 9.8e-5, the second chosen so that the quantized field
+/// stays at or below 1e-4), with the dense grid of the quantized field's memory.
+fn quantized(meshes: &Path) -> Res {
+    println!("\n## Quantized coefficients\n");
+    let m = normalized(meshes, "bunny.obj")?;
+    let targets: Vec<f64> = std::env::var("QUANT_TARGETS")
+        .unwrap_or_else(|_| "2e-4,9.8e-5".into())
+        .split(',')
+        .map(|t| t.trim().parse())
+        .collect::<Result<_, _>>()?;
+    println!(
+        "bunny.obj, base grid 6³, residual estimate α = 1.5, no nearness, truncation 0.7; one bake per target stored both ways; true errors on 200k uniform points; queries single thread on 2²⁰ uniform points (min of 9 passes in each of 5 rounds interleaved over the two stores); the dense f32 grid with the quantized field's bytes.\n"
+    );
+    println!(
+        "| RMS target | leaves | bake (s) | storage | bytes | true RMS | true max | value (ns) | value+gradient (ns) |"
+    );
+    println!("|---:|---:|---:|---|---:|---:|---:|---:|---:|");
+    let mut grids = Vec::new();
+    for &target in &targets {
+        let o = HpOptions {
+            truncation: 0.7,
+            ..residual_options(target, &m.domain, 1.5)
+        };
+        let (f, secs, c32) = m.bake(&o, Precision::F32)?;
+        let cq = container(&f, Precision::Quantized)?;
+        let stores = [
+            ("f32", Precision::F32, &c32),
+            ("quantized", Precision::Quantized, &cq),
+        ];
+        let mut best = [(f64::INFINITY, f64::INFINITY); 2];
+        for _ in 0..5 {
+            for ((_, _, c), b) in stores.iter().zip(best.iter_mut()) {
+                let (v, g) = query_times(&HpSdfRef::new(c)?, &m.domain);
+                *b = (b.0.min(v), b.1.min(g));
+            }
+        }
+        for ((name, precision, c), (v, g)) in stores.iter().zip(best) {
+            let sdf = HpSdfRef::new(c)?;
+            let (rms, max) = true_error(&sdf, &m.distance, &m.domain, 200_000);
+            let bytes = sdf_bake::field_bytes(&f, *precision);
+            println!(
+                "| {target:.2e} | {} | {secs:.0} | {name} | {bytes} | {rms:.3e} | {max:.3e} | {v:.0} | {g:.0} |",
+                f.leaf_count()
+            );
+            if *precision == Precision::Quantized {
+                grids.push((target, bytes, rms));
+            }
+        }
+    }
+    println!(
+        "\n| RMS target | quantized bytes | hp RMS | dense grid | grid RMS | grid max | grid value (ns) | RMS ratio grid/hp |\n|---:|---:|---:|---|---:|---:|---:|---:|"
+    );
+    for (target, bytes, rms) in grids {
+        let (n, grms, gmax, gv) = dense_grid_of(&m, bytes)?;
+        println!(
+            "| {target:.2e} | {bytes} | {rms:.3e} | {}×{}×{} | {grms:.3e} | {gmax:.3e} | {gv:.0} | {:.1} |",
+            n[0],
+            n[1],
+            n[2],
             grms / rms
         );
     }
