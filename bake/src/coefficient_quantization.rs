@@ -1,4 +1,4 @@
-//! Quantized coefficients: an hp-SDF in about 40 % of its f32 memory at the same accuracy.
+//! Quantized coefficients: an hp-SDF in about 40 % of its f32 memory for 0.5 % more RMS error.
 //!
 //! Not from the thesis: transform coding of the fitted coefficients. On the orthonormal basis
 //! an error `δ_k` in coefficient `k` adds `Σ δ_k² / 8` to the mean squared error over its leaf
@@ -10,12 +10,13 @@
 //!
 //! The integers `q = round(c / Δ)` are large only in the low total-degree shells (the mean
 //! and the slope of the distance), small in the high ones (their magnitude is near the fit's
-//! error): each leaf stores its shells in 32, 16 or 8 bits, the fewest that hold the shell's
-//! largest integer (`seam_formats::hp_sdf::QuantizedLeaf`).
+//! error): each leaf stores its shells in 32, 16 or 8 bits, the narrowest split into three runs
+//! of shells (32 bits, then 16, then 8) that holds every shell's largest integer
+//! (`seam_formats::hp_sdf::QuantizedLeaf`).
 
 use seam_formats::hp_sdf::{
-    LEAF_BIT, QUANTIZED_HEADER, QuantizedLeaf, coefficient_count, coefficient_index,
-    coefficients_below, pack_leaf, shell_major, unpack_leaf,
+    LEAF_BIT, coefficient_count, coefficient_index, coefficients_below, pack_leaf, shell_major,
+    unpack_leaf,
 };
 
 use crate::hp_fit::HpField;
@@ -41,7 +42,8 @@ pub fn noise_for(field: &HpField) -> f64 {
 }
 
 /// Quantizes every leaf of `field` with noise RMS `sigma` (field units; 0 or not finite: as
-/// fine as 32-bit integers allow).
+/// fine as 32-bit integers allow). Fails, naming the leaf, when a coefficient is not finite or
+/// beyond what a 32-bit integer times an f32 step can hold (about 7e47).
 ///
 /// ```
 /// use seam_bake::coefficient_quantization::quantize;
@@ -51,12 +53,12 @@ pub fn noise_for(field: &HpField) -> f64 {
 /// let sphere = |p: [f64; 3]| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() - 0.5;
 /// let o = HpOptions { base_grid: [2, 2, 2], tolerance: 1e-6, ..HpOptions::default() };
 /// let field = build(&sphere, Aabb::new([-1.0; 3], [1.0; 3]), &o, &mut |_| {}).unwrap();
-/// let q = quantize(&field, 1e-5);
+/// let q = quantize(&field, 1e-5).unwrap();
 /// // Fewer than 4 bytes per coefficient (f32), and as many nodes.
 /// assert!(q.bytes.len() < 4 * field.coeffs.len());
 /// assert_eq!(q.nodes.len(), field.nodes.len());
 /// ```
-pub fn quantize(field: &HpField, sigma: f64) -> QuantizedField {
+pub fn quantize(field: &HpField, sigma: f64) -> Result<QuantizedField, String> {
     // Leaves in the order of their coefficients, which is depth-first.
     let mut leaves: Vec<(u64, u32, usize)> = field
         .nodes
@@ -76,13 +78,14 @@ pub fn quantize(field: &HpField, sigma: f64) -> QuantizedField {
         let start = offset as usize;
         let coeffs = field.coeffs.get(start..start + n).unwrap_or(&[]);
         nodes[node] = pack_leaf(bytes.len() as u64, degree);
-        encode_leaf(coeffs, degree, sigma, &mut bytes);
+        encode_leaf(coeffs, degree, sigma, &mut bytes)
+            .map_err(|e| format!("leaf node {node} (degree {degree}): {e}"))?;
     }
-    QuantizedField { nodes, bytes }
+    Ok(QuantizedField { nodes, bytes })
 }
 
 /// Appends the quantized leaf of `coeffs` (degree `degree`) to `out`.
-fn encode_leaf(coeffs: &[f64], degree: u32, sigma: f64, out: &mut Vec<u8>) {
+fn encode_leaf(coeffs: &[f64], degree: u32, sigma: f64, out: &mut Vec<u8>) -> Result<(), String> {
     let n = coeffs.len().max(1);
     let largest = coeffs.iter().fold(0.0f64, |m, c| m.max(c.abs()));
     let wanted = if sigma.is_finite() && sigma > 0.0 {
@@ -95,8 +98,13 @@ fn encode_leaf(coeffs: &[f64], degree: u32, sigma: f64, out: &mut Vec<u8>) {
     if step == 0.0 && largest > 0.0 {
         step = f32::MIN_POSITIVE;
     }
-    while f64::from(step) * f64::from(i32::MAX) < largest {
+    while step.is_finite() && f64::from(step) * f64::from(i32::MAX) < largest {
         step = step.next_up();
+    }
+    if !step.is_finite() {
+        return Err(format!(
+            "a coefficient of magnitude {largest:e} cannot be quantized (at most about 7e47)"
+        ));
     }
     let step64 = f64::from(step);
     // The integers in shell-major order, and the largest of each shell.
@@ -127,7 +135,6 @@ fn encode_leaf(coeffs: &[f64], degree: u32, sigma: f64, out: &mut Vec<u8>) {
     let medium = needs(8).max(wide);
     out.extend(step.to_le_bytes());
     out.extend([wide as u8, medium as u8]);
-    let before = out.len();
     let n32 = coefficients_below(wide) as usize;
     let n16 = coefficients_below(medium) as usize - n32;
     for &v in &q[..n32] {
@@ -139,10 +146,7 @@ fn encode_leaf(coeffs: &[f64], degree: u32, sigma: f64, out: &mut Vec<u8>) {
     for &v in &q[n32 + n16..] {
         out.push(v as i8 as u8);
     }
-    debug_assert_eq!(
-        (out.len() - before + QUANTIZED_HEADER) as u64,
-        QuantizedLeaf::byte_len(degree, wide, medium)
-    );
+    Ok(())
 }
 
 #[cfg(test)]
@@ -150,6 +154,7 @@ mod tests {
     use super::*;
     use crate::hp_fit::{HpOptions, build};
     use seam_formats::Aabb;
+    use seam_formats::hp_sdf::QuantizedLeaf;
 
     fn torus_field() -> HpField {
         let torus = |p: [f64; 3]| {
@@ -170,7 +175,7 @@ mod tests {
     fn leaves_decode_within_half_a_step_and_the_noise_is_sigma() {
         let field = torus_field();
         let sigma = 2e-5;
-        let q = quantize(&field, sigma);
+        let q = quantize(&field, sigma).unwrap();
         let (mut se, mut n_leaves, mut narrow) = (0.0, 0usize, 0usize);
         let mut end = 0u64;
         for (i, &node) in field.nodes.iter().enumerate() {
@@ -209,6 +214,20 @@ mod tests {
                 }
                 assert!(largest > 127, "shell {s} would fit in 8 bits: {largest}");
             }
+            // Likewise shell `wide − 1` would not fit in 16 bits.
+            if leaf.wide > 0 {
+                let s = leaf.wide - 1;
+                let largest = shell_major(degree)
+                    .filter(|&(a, b, c)| a + b + c == s)
+                    .map(|(a, b, c)| {
+                        (decoded[coefficient_index(degree, a, b, c)] / step)
+                            .round()
+                            .abs() as i64
+                    })
+                    .max()
+                    .unwrap_or(0);
+                assert!(largest > 32767, "shell {s} would fit in 16 bits: {largest}");
+            }
             narrow += usize::from(leaf.medium <= degree);
             n_leaves += 1;
         }
@@ -225,7 +244,7 @@ mod tests {
     #[test]
     fn zero_noise_and_zero_leaves_stay_exact_enough() {
         let field = torus_field();
-        let q = quantize(&field, 0.0);
+        let q = quantize(&field, 0.0).unwrap();
         for (i, &node) in field.nodes.iter().enumerate() {
             if node & LEAF_BIT != 0 {
                 let (offset, degree) = unpack_leaf(node);
@@ -240,8 +259,30 @@ mod tests {
             }
         }
         let mut bytes = Vec::new();
-        encode_leaf(&[0.0; 4], 1, 1e-3, &mut bytes);
+        encode_leaf(&[0.0; 4], 1, 1e-3, &mut bytes).unwrap();
         let leaf = QuantizedLeaf::parse(&bytes, 0, 1).unwrap();
         assert_eq!(leaf.coefficients(), vec![0.0; 4]);
+        assert_eq!(leaf.len(), bytes.len() as u64);
+        // Beyond 32-bit integers times an f32 step, or not finite: an error, no output.
+        for bad in [1e60, f64::INFINITY] {
+            let mut bytes = Vec::new();
+            let err = encode_leaf(&[bad, 0.0, 0.0, 0.0], 1, 1e-3, &mut bytes).unwrap_err();
+            assert!(err.contains("cannot be quantized"), "{err}");
+        }
+        // A leaf spanning all three classes: shell 0 needs 32 bits, shell 1 16, shell 2 8.
+        let sigma = 1e-3;
+        let step = sigma * (96.0f64 / 10.0).sqrt();
+        let mut c = vec![0.0; 10];
+        c[0] = 1e6 * step; // (0,0,0)
+        c[1] = 1e3 * step; // (0,0,1)
+        c[2] = 5.0 * step; // (0,0,2)
+        let mut bytes = Vec::new();
+        encode_leaf(&c, 2, sigma, &mut bytes).unwrap();
+        let leaf = QuantizedLeaf::parse(&bytes, 0, 2).unwrap();
+        assert_eq!((leaf.wide, leaf.medium), (1, 2));
+        assert_eq!(leaf.len(), bytes.len() as u64);
+        for (d, e) in leaf.coefficients().iter().zip(&c) {
+            assert!((d - e).abs() <= 0.5 * f64::from(leaf.step), "{d} vs {e}");
+        }
     }
 }

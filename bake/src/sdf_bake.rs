@@ -254,15 +254,15 @@ pub fn verify(
     }
 }
 
-/// Bytes of the field as stored in `precision`: the nodes and the coefficients.
+/// Bytes of the field as stored in `precision`: the nodes and the coefficients (for a field
+/// that cannot be quantized, the nodes only; writing it fails).
 pub fn field_bytes(field: &HpField, precision: Precision) -> usize {
     let coeffs = match precision {
         Precision::F64 => 8 * field.coeffs.len(),
         Precision::F32 => 4 * field.coeffs.len(),
         Precision::Quantized => {
             coefficient_quantization::quantize(field, coefficient_quantization::noise_for(field))
-                .bytes
-                .len()
+                .map_or(0, |q| q.bytes.len())
         }
     };
     coeffs + 8 * field.nodes.len()
@@ -305,7 +305,8 @@ pub fn with_writer<R>(
             quantized = coefficient_quantization::quantize(
                 field,
                 coefficient_quantization::noise_for(field),
-            );
+            )
+            .map_err(|problem| seam_formats::Error::Build { problem })?;
             nodes = &quantized.nodes;
             CoeffsRef::Quantized(&quantized.bytes)
         }

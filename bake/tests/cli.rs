@@ -782,7 +782,7 @@ fn bake_sdf_quantized_is_smaller_and_answers_like_f32() {
         .iter()
         .zip(&query(&quantized, input, true))
     {
-        assert!((x[0] - y[0]).abs() < 2e-3, "{x:?} vs {y:?}");
+        assert!((x[0] - y[0]).abs() < 1e-3, "{x:?} vs {y:?}");
         assert!(
             (x[1] - y[1]).abs() + (x[2] - y[2]).abs() + (x[3] - y[3]).abs() < 0.1,
             "{x:?} vs {y:?}"

@@ -206,22 +206,39 @@ pub struct QuantizedLeaf<'a> {
 }
 
 impl<'a> QuantizedLeaf<'a> {
-    /// Total bytes of a leaf of `degree` with thresholds `wide ≤ medium ≤ degree + 1`.
+    /// Total bytes of a leaf of `degree` with thresholds `wide ≤ medium ≤ degree + 1` (out of
+    /// range arguments are clamped into those ranges, `degree` to [`MAX_DEGREE`]).
     pub const fn byte_len(degree: u32, wide: u32, medium: u32) -> u64 {
+        let degree = if degree > MAX_DEGREE {
+            MAX_DEGREE
+        } else {
+            degree
+        };
+        let medium = if medium > degree + 1 {
+            degree + 1
+        } else {
+            medium
+        };
+        let wide = if wide > medium { medium } else { wide };
         let n = coefficient_count(degree);
         let n32 = coefficients_below(wide);
         let n16 = coefficients_below(medium) - n32;
         QUANTIZED_HEADER as u64 + 4 * n32 + 2 * n16 + (n - n32 - n16)
     }
 
-    /// Reads the leaf of `degree` starting at byte `offset` of `bytes`, checking that its
-    /// thresholds are ordered and within the degree, its step finite and not negative, and
-    /// that it fits.
+    /// Reads the leaf of `degree` (at most [`MAX_DEGREE`]) starting at byte `offset` of
+    /// `bytes`, checking that its thresholds are ordered and within the degree, its step finite
+    /// and not negative, and that it fits.
     pub fn parse(
         bytes: &'a [u8],
         offset: u64,
         degree: u32,
     ) -> std::result::Result<QuantizedLeaf<'a>, String> {
+        if degree > MAX_DEGREE {
+            return Err(format!(
+                "the quantized leaf at byte {offset} has degree {degree} above {MAX_DEGREE}"
+            ));
+        }
         let start = usize::try_from(offset).unwrap_or(usize::MAX);
         let Some(&[s0, s1, s2, s3, wide, medium]) = bytes
             .get(start..start.saturating_add(QUANTIZED_HEADER))
@@ -256,8 +273,12 @@ impl<'a> QuantizedLeaf<'a> {
         };
         let n32 = 4 * coefficients_below(wide) as usize;
         let n16 = 2 * (coefficients_below(medium) - coefficients_below(wide)) as usize;
-        let (q32, rest) = body.split_at(n32);
-        let (q16, q8) = rest.split_at(n16);
+        let Some((q32, rest)) = body.split_at_checked(n32) else {
+            return Err(format!("the quantized leaf at byte {offset} is cut short"));
+        };
+        let Some((q16, q8)) = rest.split_at_checked(n16) else {
+            return Err(format!("the quantized leaf at byte {offset} is cut short"));
+        };
         Ok(QuantizedLeaf {
             step,
             wide,
@@ -454,6 +475,7 @@ impl<'a> HpSdfView<'a> {
                 l_max,
                 p_max,
                 bytes.len() as u64,
+                "byte",
                 |offset, degree| QuantizedLeaf::parse(bytes, offset, degree).map(|l| l.len()),
             ),
             _ => check_tree(
@@ -462,6 +484,7 @@ impl<'a> HpSdfView<'a> {
                 l_max,
                 p_max,
                 coeffs.len() as u64,
+                "coefficient",
                 |_, degree| Ok(coefficient_count(degree)),
             ),
         }
@@ -562,6 +585,7 @@ fn check_tree(
     l_max: u32,
     p_max: u32,
     n_coeffs: u64,
+    unit: &str,
     leaf_len: impl Fn(u64, u32) -> std::result::Result<u64, String>,
 ) -> std::result::Result<usize, String> {
     let mut seen_node = vec![0u64; nodes.len().div_ceil(64)];
@@ -596,7 +620,7 @@ fn check_tree(
             }
             if offset != expected {
                 return Err(format!(
-                    "leaf node {i} starts at coefficient {offset}, expected {expected} \
+                    "leaf node {i} starts at {unit} {offset}, expected {expected} \
                      (the sum of the sizes of the leaves before it, depth-first)"
                 ));
             }
@@ -628,7 +652,7 @@ fn check_tree(
     }
     if expected != n_coeffs {
         return Err(format!(
-            "the leaves hold {expected} coefficients, but `coeffs` has {n_coeffs}"
+            "the leaves hold {expected} {unit}s, but `coeffs` has {n_coeffs}"
         ));
     }
     Ok(leaves)
@@ -810,12 +834,64 @@ mod tests {
         );
         // A valid leaf of another size (all in 32 bits, or shell 1 in 8) shifts the next
         // leaf's start.
-        refused(&|b| b[20] = 2, "starts at coefficient 32, expected 38");
-        refused(&|b| b[21] = 1, "starts at coefficient 32, expected 29");
+        refused(&|b| b[20] = 2, "starts at byte 32, expected 38");
+        refused(&|b| b[21] = 1, "starts at byte 32, expected 29");
+        // An infinite step; thresholds of 255.
+        refused(
+            &|b| b[16..20].copy_from_slice(&f32::INFINITY.to_le_bytes()),
+            "step inf",
+        );
+        refused(
+            &|b| b[20..22].copy_from_slice(&[255, 255]),
+            "thresholds 255 and 255",
+        );
+        refused(&|b| b[21] = 255, "thresholds 1 and 255");
         // The last leaf cut short, or bytes left over.
         refused(&|b| b.truncate(127), "past the end");
         refused(&|b| b.truncate(8 * 16 - 14), "no room for its header");
         refused(&|b| b.push(0), "has 129");
+        // Direct calls: degrees beyond the format's and out-of-range sizes do not overflow.
+        assert!(
+            QuantizedLeaf::parse(&[0; 64], 0, u32::MAX)
+                .unwrap_err()
+                .contains("above")
+        );
+        assert_eq!(
+            QuantizedLeaf::byte_len(u32::MAX, u32::MAX, u32::MAX),
+            QuantizedLeaf::byte_len(MAX_DEGREE, MAX_DEGREE + 1, MAX_DEGREE + 1)
+        );
+        assert_eq!(
+            QuantizedLeaf::byte_len(1, 3, 0),
+            QuantizedLeaf::byte_len(1, 0, 0)
+        );
+    }
+
+    /// `coefficient_index` and `shell_major` against an explicit enumeration of the f64
+    /// leaves' order, every degree the format allows: a bijection onto 0..nc(p).
+    #[test]
+    fn shell_major_order_maps_onto_the_coefficient_order() {
+        for p in 0..=MAX_DEGREE {
+            let mut lex = Vec::new();
+            for a in 0..=p {
+                for b in 0..=p - a {
+                    for c in 0..=p - a - b {
+                        lex.push((a, b, c));
+                    }
+                }
+            }
+            let mut seen = vec![false; lex.len()];
+            let mut last_shell = 0;
+            for (a, b, c) in shell_major(p) {
+                let i = coefficient_index(p, a, b, c);
+                assert_eq!(lex[i], (a, b, c), "degree {p}");
+                assert!(!seen[i], "degree {p}: index {i} twice");
+                seen[i] = true;
+                assert!(a + b + c >= last_shell, "shells ascend");
+                last_shell = a + b + c;
+            }
+            assert!(seen.iter().all(|&s| s), "degree {p}: every index reached");
+            assert_eq!(coefficients_below(p + 1), coefficient_count(p));
+        }
     }
 
     fn refused(nodes: &[u64], n_coeffs: usize, why: &str) {

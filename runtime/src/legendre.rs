@@ -580,7 +580,7 @@ pub fn eval_leaf_quantized_with_gradient(leaf: &QuantizedLeaf<'_>, t: [f64; 3]) 
 mod tests {
     use super::*;
 
-    /// Quantized leaves of every degree (the fixed-size paths and the general one beyond 15)
+    /// Quantized leaves of degrees 0–18 and 32 (the fixed-size paths and the general one beyond 15)
     /// and every split into 32-, 16- and 8-bit shells evaluate like their decoded coefficients.
     #[test]
     fn quantized_leaves_evaluate_like_their_coefficients() {
@@ -591,7 +591,7 @@ mod tests {
             state ^= state << 17;
             state
         };
-        for degree in 0..=18u32 {
+        for degree in (0..=18u32).chain([32]) {
             for (wide, medium) in [
                 (0, 0),
                 (1, 1),

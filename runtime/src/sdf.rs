@@ -16,6 +16,10 @@ use std::sync::Arc;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use seam_formats::hp_sdf::{Coeffs, FrameMap, HpSdfView, LEAF_BIT, QuantizedLeaf, unpack_leaf};
+
+// A validated leaf's degree is at most the format's maximum; the query clamps it to the
+// evaluation's, which must not be lower, or a quantized leaf's size would be misread.
+const _: () = assert!(legendre::MAX_DEGREE as u32 >= seam_formats::hp_sdf::MAX_DEGREE);
 use seam_formats::{Aabb, Container, Result};
 use yoke::{Yoke, Yokeable};
 

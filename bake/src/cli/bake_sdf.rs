@@ -331,12 +331,16 @@ pub(crate) fn run(args: &SdfArgs) -> CliResult {
         "normalize": args.normalize,
         "weld": args.weld,
         "precision": format!("{:?}", args.precision).to_lowercase(),
-        "quantization_noise_rms": (baked.precision == Precision::Quantized)
-            .then(|| seam_bake::coefficient_quantization::noise_for(&baked.field)),
         "continuity_beta": args.continuity,
         "batch_size": options.hp.batch_size,
         "mesh_to_normalized": { "scale": baked.mesh_map.scale, "translation": baked.mesh_map.translation },
     }));
+    if baked.precision == Precision::Quantized {
+        manifest.parameters.insert(
+            "quantization_noise_rms".into(),
+            json!(seam_bake::coefficient_quantization::noise_for(&baked.field)),
+        );
+    }
     manifest.options = object(json!({
         "command": "bake sdf",
         "mesh": args.mesh.display().to_string(),
