@@ -300,12 +300,9 @@ impl<'a> QuantizedLeaf<'a> {
         false
     }
 
-    /// The coefficients `q Δ` in the coefficient order of f64 and f32 leaves (allocates; for
-    /// tools and tests, not the query path).
-    pub fn coefficients(&self) -> Vec<f64> {
-        let p = self.degree;
-        let ints = self
-            .q32
+    /// The integers `q` in shell-major order ([`shell_major`]).
+    pub fn integers(&self) -> impl Iterator<Item = i32> + 'a {
+        self.q32
             .chunks_exact(4)
             .map(|q| i32::from_le_bytes([q[0], q[1], q[2], q[3]]))
             .chain(
@@ -313,7 +310,14 @@ impl<'a> QuantizedLeaf<'a> {
                     .chunks_exact(2)
                     .map(|q| i32::from(i16::from_le_bytes([q[0], q[1]]))),
             )
-            .chain(self.q8.iter().map(|&q| i32::from(q as i8)));
+            .chain(self.q8.iter().map(|&q| i32::from(q as i8)))
+    }
+
+    /// The coefficients `q Δ` in the coefficient order of f64 and f32 leaves (allocates; for
+    /// tools and tests, not the query path).
+    pub fn coefficients(&self) -> Vec<f64> {
+        let p = self.degree;
+        let ints = self.integers();
         let step = f64::from(self.step);
         let mut out = vec![0.0; coefficient_count(p) as usize];
         for (q, (a, b, c)) in ints.zip(shell_major(p)) {

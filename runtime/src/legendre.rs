@@ -11,7 +11,7 @@
 //! derivative recurrence `L'_k = L'_{k−2} + (2k−1) L_{k−1}` evaluate all degrees `0..=p` in
 //! `O(p)`, sharing the terms between value and gradient (Table 5.1).
 
-use seam_formats::hp_sdf::{QuantizedLeaf, coefficient_index};
+use seam_formats::hp_sdf::{QuantizedLeaf, coefficient_index, shell_major};
 
 /// Highest degree the fixed-size evaluation buffers hold.
 pub const MAX_DEGREE: usize = 32;
@@ -471,21 +471,10 @@ fn quantized_general(
     v: &[[f64; MAX_DEGREE + 1]; 3],
     d: Option<&[[f64; MAX_DEGREE + 1]; 3]>,
 ) -> (f64, [f64; 3]) {
-    let p = (leaf.degree as usize).min(MAX_DEGREE);
-    let ints = leaf
-        .q32
-        .chunks_exact(4)
-        .map(|q| i32::from_le_bytes([q[0], q[1], q[2], q[3]]))
-        .chain(
-            leaf.q16
-                .chunks_exact(2)
-                .map(|q| i32::from(i16::from_le_bytes([q[0], q[1]]))),
-        )
-        .chain(leaf.q8.iter().map(|&q| i32::from(q as i8)));
-    let abc = (0..=p)
-        .flat_map(|s| (0..=s).flat_map(move |a| (0..=s - a).map(move |b| (a, b, s - a - b))));
+    let p = leaf.degree.min(MAX_DEGREE as u32);
+    let abc = shell_major(p).map(|(a, b, c)| (a as usize, b as usize, c as usize));
     let (mut f, mut g) = (0.0, [0.0; 3]);
-    for (q, (a, b, c)) in ints.zip(abc) {
+    for (q, (a, b, c)) in leaf.integers().zip(abc) {
         let q = f64::from(q);
         f += q * v[0][a] * v[1][b] * v[2][c];
         if let Some(d) = d {
@@ -502,7 +491,7 @@ fn quantized_general(
 /// evaluated; code specialized for degrees 0 to 15).
 ///
 /// ```
-/// use seam_formats::hp_sdf::{QuantizedLeaf, coefficient_index};
+/// use seam_formats::hp_sdf::{QuantizedLeaf, coefficient_index, shell_major};
 /// use seam_runtime::legendre::{eval_leaf, eval_leaf_quantized};
 /// let mut bytes = 0.125f32.to_le_bytes().to_vec();
 /// bytes.extend([1, 2]); // shell 0 in 32 bits, shell 1 in 16, shell 2 in 8
