@@ -290,6 +290,34 @@ impl<'a> QuantizedLeaf<'a> {
         })
     }
 
+    /// Reads the leaf of `degree` at byte `offset` of an already validated `coeffs` section
+    /// (the query path): only the bounds are checked, and a leaf that does not fit is `None`.
+    /// On a section that [`HpSdfView::new`] accepted, it returns what [`Self::parse`] does.
+    #[inline(always)]
+    pub fn read(bytes: &'a [u8], offset: usize, degree: u32) -> Option<QuantizedLeaf<'a>> {
+        let header = bytes.get(offset..offset.checked_add(QUANTIZED_HEADER)?)?;
+        let &[s0, s1, s2, s3, wide, medium] = <&[u8; QUANTIZED_HEADER]>::try_from(header).ok()?;
+        let degree = degree.min(MAX_DEGREE);
+        let medium = u32::from(medium).min(degree + 1);
+        let wide = u32::from(wide).min(medium);
+        let n32 = 4 * coefficients_below(wide) as usize;
+        let n16 = 2 * (coefficients_below(medium) - coefficients_below(wide)) as usize;
+        let n8 = (coefficient_count(degree) - coefficients_below(medium)) as usize;
+        let body = offset + QUANTIZED_HEADER;
+        let q32 = bytes.get(body..body + n32)?;
+        let q16 = bytes.get(body + n32..body + n32 + n16)?;
+        let q8 = bytes.get(body + n32 + n16..body + n32 + n16 + n8)?;
+        Some(QuantizedLeaf {
+            step: f32::from_le_bytes([s0, s1, s2, s3]),
+            wide,
+            medium,
+            degree,
+            q32,
+            q16,
+            q8,
+        })
+    }
+
     /// Total bytes of the leaf, header included.
     pub fn len(&self) -> u64 {
         Self::byte_len(self.degree, self.wide, self.medium)

@@ -432,26 +432,88 @@ const fn shell_major_to_lex<const NC: usize>(p: usize) -> [usize; NC] {
     out
 }
 
-/// The decoded integers of a quantized leaf of degree `N − 1` in the order of f64 leaves: the
-/// permutation has constant indices, so after inlining it costs no more than reading the
-/// shell-major buffer in a different order.
-#[inline(always)]
-fn quantized_lex<const N: usize, const NC: usize>(leaf: &QuantizedLeaf<'_>) -> [f64; NC] {
-    let perm = const {
-        assert!(NC == coefficient_count(N - 1));
-        shell_major_to_lex::<NC>(N - 1)
-    };
-    let shell_major = decode_quantized::<NC>(leaf);
-    let mut lex = [0.0; NC];
-    for (k, &i) in perm.iter().enumerate() {
-        lex[i] = shell_major[k];
+/// For each coefficient of a degree-`p` leaf in the order of f64 leaves, its position in the
+/// shell-major order of quantized leaves; `NC = nc(p)`.
+const fn lex_to_shell_major<const NC: usize>(p: usize) -> [usize; NC] {
+    let fwd = shell_major_to_lex::<NC>(p);
+    let mut inv = [0; NC];
+    let mut k = 0;
+    while k < NC {
+        inv[fwd[k]] = k;
+        k += 1;
     }
-    lex
+    inv
+}
+
+/// [`sum_fixed`] over the decoded integers of a quantized leaf (degree `N − 1`, shell-major
+/// order), read through the constant permutation into the f64 leaves' order: after inlining
+/// every read has a constant offset, so the permutation costs nothing.
+#[inline(always)]
+fn sum_fixed_permuted<const N: usize, const NC: usize>(sm: &[f64; NC], t: [f64; 3]) -> f64 {
+    let inv = const {
+        assert!(NC == coefficient_count(N - 1));
+        lex_to_shell_major::<NC>(N - 1)
+    };
+    let vx = basis::<N>(t[0]);
+    let vy = basis::<N>(t[1]);
+    let vz = basis::<N>(t[2]);
+    let mut i = 0;
+    let mut total = 0.0;
+    for a in 0..N {
+        let mut sy = 0.0;
+        for b in 0..N - a {
+            let mut sz = 0.0;
+            for vzc in vz.iter().take(N - a - b) {
+                sz += sm[inv[i]] * vzc;
+                i += 1;
+            }
+            sy += vy[b] * sz;
+        }
+        total += vx[a] * sy;
+    }
+    total
 }
 
 #[inline(always)]
 fn quantized_fixed<const N: usize, const NC: usize>(leaf: &QuantizedLeaf<'_>, t: [f64; 3]) -> f64 {
-    sum_fixed::<N, f64>(&quantized_lex::<N, NC>(leaf), t) * f64::from(leaf.step)
+    sum_fixed_permuted::<N, NC>(&decode_quantized::<NC>(leaf), t) * f64::from(leaf.step)
+}
+
+/// [`sum_with_gradient_fixed`] through the same permutation as [`sum_fixed_permuted`].
+#[inline(always)]
+fn sum_with_gradient_fixed_permuted<const N: usize, const NC: usize>(
+    sm: &[f64; NC],
+    t: [f64; 3],
+) -> (f64, [f64; 3]) {
+    let inv = const {
+        assert!(NC == coefficient_count(N - 1));
+        lex_to_shell_major::<NC>(N - 1)
+    };
+    let (vx, dx) = basis_with_derivative::<N>(t[0]);
+    let (vy, dy) = basis_with_derivative::<N>(t[1]);
+    let (vz, dz) = basis_with_derivative::<N>(t[2]);
+    let mut i = 0;
+    let (mut f, mut gx, mut gy, mut gz) = (0.0, 0.0, 0.0, 0.0);
+    for a in 0..N {
+        let (mut sy, mut sy_dy, mut sy_dz) = (0.0, 0.0, 0.0);
+        for b in 0..N - a {
+            let (mut sz, mut sz_dz) = (0.0, 0.0);
+            for c in 0..N - a - b {
+                let k = sm[inv[i]];
+                sz += k * vz[c];
+                sz_dz += k * dz[c];
+                i += 1;
+            }
+            sy += vy[b] * sz;
+            sy_dy += dy[b] * sz;
+            sy_dz += vy[b] * sz_dz;
+        }
+        f += vx[a] * sy;
+        gx += dx[a] * sy;
+        gy += vx[a] * sy_dy;
+        gz += vx[a] * sy_dz;
+    }
+    (f, [gx, gy, gz])
 }
 
 #[inline(always)]
@@ -459,7 +521,7 @@ fn quantized_with_gradient_fixed<const N: usize, const NC: usize>(
     leaf: &QuantizedLeaf<'_>,
     t: [f64; 3],
 ) -> (f64, [f64; 3]) {
-    let (f, g) = sum_with_gradient_fixed::<N, f64>(&quantized_lex::<N, NC>(leaf), t);
+    let (f, g) = sum_with_gradient_fixed_permuted::<N, NC>(&decode_quantized::<NC>(leaf), t);
     let step = f64::from(leaf.step);
     (f * step, g.map(|v| v * step))
 }

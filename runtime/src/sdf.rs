@@ -242,7 +242,7 @@ impl<'a> HpSdfRef<'a> {
             Coeffs::F64(c) => legendre::eval_leaf(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t),
             Coeffs::F32(c) => legendre::eval_leaf(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t),
             // Validated at open: a leaf that does not parse cannot occur; 0 rather than a panic.
-            Coeffs::Quantized(b) => QuantizedLeaf::parse(b, l.offset as u64, l.degree as u32)
+            Coeffs::Quantized(b) => QuantizedLeaf::read(b, l.offset, l.degree as u32)
                 .map_or(0.0, |leaf| legendre::eval_leaf_quantized(&leaf, l.t)),
         }
     }
@@ -257,7 +257,7 @@ impl<'a> HpSdfRef<'a> {
             Coeffs::F32(c) => {
                 legendre::eval_leaf_with_gradient(l.degree, c.get(l.offset..).unwrap_or(&[]), l.t)
             }
-            Coeffs::Quantized(b) => QuantizedLeaf::parse(b, l.offset as u64, l.degree as u32)
+            Coeffs::Quantized(b) => QuantizedLeaf::read(b, l.offset, l.degree as u32)
                 .map_or((0.0, [0.0; 3]), |leaf| {
                     legendre::eval_leaf_quantized_with_gradient(&leaf, l.t)
                 }),
