@@ -262,31 +262,14 @@ impl<'a> QuantizedLeaf<'a> {
                  {wide} and {medium}, expected wide ≤ medium ≤ degree + 1"
             ));
         }
+        // Checked: `read` finds the same header and slices the same ranges.
         let len = Self::byte_len(degree, wide, medium);
-        let end = usize::try_from(offset.saturating_add(len)).unwrap_or(usize::MAX);
-        let Some(body) = bytes.get(start + QUANTIZED_HEADER..end) else {
-            return Err(format!(
+        Self::read(bytes, start, degree).ok_or_else(|| {
+            format!(
                 "the quantized leaf at byte {offset} needs {len} bytes, past the end of `coeffs` \
                  ({} bytes)",
                 bytes.len()
-            ));
-        };
-        let n32 = 4 * coefficients_below(wide) as usize;
-        let n16 = 2 * (coefficients_below(medium) - coefficients_below(wide)) as usize;
-        let Some((q32, rest)) = body.split_at_checked(n32) else {
-            return Err(format!("the quantized leaf at byte {offset} is cut short"));
-        };
-        let Some((q16, q8)) = rest.split_at_checked(n16) else {
-            return Err(format!("the quantized leaf at byte {offset} is cut short"));
-        };
-        Ok(QuantizedLeaf {
-            step,
-            wide,
-            medium,
-            degree,
-            q32,
-            q16,
-            q8,
+            )
         })
     }
 
@@ -303,10 +286,11 @@ impl<'a> QuantizedLeaf<'a> {
         let n32 = 4 * coefficients_below(wide) as usize;
         let n16 = 2 * (coefficients_below(medium) - coefficients_below(wide)) as usize;
         let n8 = (coefficient_count(degree) - coefficients_below(medium)) as usize;
-        let body = offset + QUANTIZED_HEADER;
-        let q32 = bytes.get(body..body + n32)?;
-        let q16 = bytes.get(body + n32..body + n32 + n16)?;
-        let q8 = bytes.get(body + n32 + n16..body + n32 + n16 + n8)?;
+        let q32_at = offset + QUANTIZED_HEADER;
+        let (q16_at, q8_at) = (q32_at + n32, q32_at + n32 + n16);
+        let q32 = bytes.get(q32_at..q16_at)?;
+        let q16 = bytes.get(q16_at..q8_at)?;
+        let q8 = bytes.get(q8_at..q8_at + n8)?;
         Some(QuantizedLeaf {
             step: f32::from_le_bytes([s0, s1, s2, s3]),
             wide,
