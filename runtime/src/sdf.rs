@@ -381,3 +381,101 @@ impl HpSdf {
         self.get().distances_and_gradients(points, out);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use seam_formats::hp_sdf::{CoeffsRef, HpSdfParts, coefficient_index, pack_leaf, writer};
+    use seam_formats::{Manifest, SectionOptions};
+
+    /// An octree over [0, 1]³ whose octant 0 is split again down to `depth`, every leaf holding
+    /// the same affine function `f` in degrees 1 to 5.
+    fn nested_corner(depth: usize, f: impl Fn([f64; 3]) -> f64, g: [f64; 3]) -> Vec<u8> {
+        // Nodes level by level; the leaves' (degree, corner, size) until the coefficients are
+        // laid out depth-first, as validation requires.
+        let mut nodes = vec![1u64];
+        let mut leaves = std::collections::HashMap::new();
+        for level in 1..=depth {
+            let h = 0.5f64.powi(level as i32);
+            let first = nodes.len() as u64;
+            for octant in 0..8u32 {
+                if octant == 0 && level < depth {
+                    nodes.push(first + 8);
+                    continue;
+                }
+                let p = 1 + (level as u32 + octant) % 5;
+                let corner = [0, 1, 2].map(|a| h * f64::from((octant >> a) & 1));
+                leaves.insert(nodes.len(), (p, corner, h));
+                nodes.push(0);
+            }
+        }
+        let mut coeffs = Vec::new();
+        let mut stack = vec![0usize];
+        while let Some(i) = stack.pop() {
+            let Some(&(p, corner, h)) = leaves.get(&i) else {
+                stack.extend((0..8).rev().map(|o| nodes[i] as usize + o));
+                continue;
+            };
+            let centre = corner.map(|c| c + 0.5 * h);
+            let mut c = vec![0.0; legendre::coefficient_count(p as usize)];
+            // φ0³ = 2^(-3/2); φ1(t) φ0² = √(3/2) t / 2 with t = 2 (x − centre) / h.
+            c[coefficient_index(p, 0, 0, 0)] = f(centre) * 8f64.sqrt();
+            c[coefficient_index(p, 1, 0, 0)] = g[0] * h / 1.5f64.sqrt();
+            c[coefficient_index(p, 0, 1, 0)] = g[1] * h / 1.5f64.sqrt();
+            c[coefficient_index(p, 0, 0, 1)] = g[2] * h / 1.5f64.sqrt();
+            nodes[i] = pack_leaf(coeffs.len() as u64, p);
+            coeffs.extend(c);
+        }
+        let parts = HpSdfParts {
+            domain: Aabb::new([0.0; 3], [1.0; 3]),
+            grid: [1, 1, 1],
+            limits: [5, depth as u32],
+            nodes: &nodes,
+            coeffs: CoeffsRef::F64(&coeffs),
+            query_map: FrameMap::IDENTITY,
+            mesh_map: FrameMap::IDENTITY,
+        };
+        writer(&parts, &Manifest::new("hp-sdf"), SectionOptions::RAW)
+            .unwrap()
+            .to_bytes()
+            .unwrap()
+    }
+
+    #[test]
+    fn every_depth_and_degree_finds_its_leaf() {
+        // Leaves at depths 1..=6 and of degrees 1..=5 all hold one affine function: a query
+        // that lands in the wrong leaf, keeps a wrong local coordinate or a wrong scale answers
+        // a wrong value or gradient.
+        let g = [1.0, -2.0, 0.5];
+        let f = move |x: [f64; 3]| 0.3 + g[0] * x[0] + g[1] * x[1] + g[2] * x[2];
+        let bytes = nested_corner(6, f, g);
+        let c = Container::from_bytes(&bytes).unwrap();
+        let s = HpSdfRef::new(&c).unwrap();
+        assert_eq!(s.leaf_count(), 7 * 6 + 1);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for i in 0..4000i32 {
+            // Half the points in the refined corner, at scales down to the deepest leaves.
+            let scale = if i % 2 == 0 {
+                1.0
+            } else {
+                0.5f64.powi(i / 2 % 7)
+            };
+            let x = [0, 1, 2].map(|_| scale * next());
+            assert!((s.field_distance(x) - f(x)).abs() < 1e-12, "value at {x:?}");
+            let (d, grad) = s.field_distance_and_gradient(x);
+            assert!((d - f(x)).abs() < 1e-12, "value with gradient at {x:?}");
+            for a in 0..3 {
+                assert!(
+                    (grad[a] - g[a]).abs() < 1e-10,
+                    "gradient {a} at {x:?}: {grad:?}"
+                );
+            }
+        }
+    }
+}
