@@ -135,12 +135,7 @@ pub(crate) fn bake_grid(args: &GridArgs) -> CliResult<u64> {
         .map_err(Failure::input)?
         .write_atomic(&args.output)
         .map_err(write_error(&args.output))?;
-    if args.json {
-        super::print_bake_json(&args.output, written, &manifest);
-        return Ok(written);
-    }
-    tracing::info!(output = %args.output.display(), bytes = written, "asset written");
-    if super::quiet() {
+    if !super::report_written(&args.output, written, &manifest, args.json) {
         return Ok(written);
     }
     println!(

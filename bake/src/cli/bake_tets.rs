@@ -169,12 +169,7 @@ pub(crate) fn run(args: &TetsArgs) -> CliResult {
         })?
         .write_atomic(&args.output)
         .map_err(write_error(&args.output))?;
-    if args.json {
-        super::print_bake_json(&args.output, written, &manifest);
-        return Ok(());
-    }
-    tracing::info!(output = %args.output.display(), bytes = written, "asset written");
-    if super::quiet() {
+    if !super::report_written(&args.output, written, &manifest, args.json) {
         return Ok(());
     }
     println!(

@@ -225,6 +225,23 @@ pub(crate) fn print_bake_json(output: &Path, bytes: u64, manifest: &seam_formats
     println!("{summary}");
 }
 
+/// Reports a written asset the way every bake subcommand does: the JSON summary with
+/// `--json` ([`print_bake_json`]), otherwise a log line. Returns `true` when the command's
+/// human-readable summary should follow (neither `--json` nor `-q`).
+pub(crate) fn report_written(
+    output: &Path,
+    bytes: u64,
+    manifest: &seam_formats::Manifest,
+    json: bool,
+) -> bool {
+    if json {
+        print_bake_json(output, bytes, manifest);
+        return false;
+    }
+    tracing::info!(output = %output.display(), bytes, "asset written");
+    !quiet()
+}
+
 /// Maps a failure to write `path` to an input error that names it.
 pub(crate) fn write_error(path: &Path) -> impl FnOnce(seam_formats::Error) -> Failure + '_ {
     move |e| Failure::input(anyhow::Error::new(e).context(format!("writing {}", path.display())))
