@@ -13,7 +13,8 @@
 //! - [`tet_blocks`]: structured box meshes of five tetrahedra per cuboid, the beams and slabs of
 //!   the fracture experiments (chapter 3).
 //! - [`isosurface_stuffing`]: tetrahedral meshes of the inside of any signed distance on a BCC
-//!   lattice, with the dihedral angles Labelle & Shewchuk 2007 bound to [10.78°, 164.74°].
+//!   lattice; on surfaces smooth at the scale of the lattice its dihedral angles keep Labelle
+//!   & Shewchuk 2007's bound [10.78°, 164.74°] (see the module for what arbitrary input reaches).
 //! - [`inspect`]: pictures of baked assets (slices of hp-SDFs and density maps, tetrahedra by
 //!   quality and generation, the dihedral angle histogram) as PNG images, for `seam inspect`.
 //!

@@ -30,7 +30,9 @@ body-centred cubic lattice of spacing H. The solid is a closed, consistently ori
 mesh (.obj, .ply, .stl; φ is its exact signed distance, sign from pseudo-normals) or an hp-SDF \
 asset baked by `seam bake sdf` (φ from the field, in its query frame). Open or non-manifold \
 meshes are refused with exit code 2 and a list of what is wrong; bake an hp-SDF with \
-`seam bake sdf --sign winding` first for those. Every dihedral angle lies in [10.78°, 164.74°].\n\n\
+`seam bake sdf --sign winding` first for those. On surfaces smooth at the scale of H every \
+dihedral angle lies in [10.78°, 164.74°], the paper's bound (an arbitrary φ can reach 10.2°; \
+see the isosurface_stuffing module documentation).\n\n\
   --box NX NY NZ --size SX SY SZ: the box from the origin to (SX, SY, SZ), cut into NX×NY×NZ \
 blocks of 5 tetrahedra each.\n\n\
 The asset stores the vertices, the positively oriented tetrahedra, their face adjacency, the \
