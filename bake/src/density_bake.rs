@@ -16,8 +16,9 @@
 //! 3. **ρB.** Every node of a kept cell is integrated in spherical coordinates around it,
 //!    `∫_0^r s² W(s) ∫_{S²} γ(Φ(x + s ω)) dω ds`, by adaptive tensor Gauss–Kronrod (G3/K7 in
 //!    each of s, cos θ, φ; the box with the largest error estimate |K7 − G3| is bisected),
-//!    starting from the two radial pieces of the kernel (its knot at r/2), until the estimated
-//!    error is below the tolerance. Nodes with `Φ ≥ 2r` are exactly zero.
+//!    starting from one box (the cubic spline is C² at its knot r/2, so the radial direction
+//!    needs no break), until the estimated error is below the tolerance or the budget of
+//!    `MAX_EVALS` points is spent. Nodes with `Φ ≥ 2r` are exactly zero.
 //!
 //! Parallel over nodes with rayon, deterministic (every node's result depends only on the
 //! node).
@@ -496,7 +497,8 @@ fn adaptive(
     }
 }
 
-/// Evaluations one node's integral may spend (8 boxes of 343 points). The interpolated Φ that
+/// Evaluations one node's integral may spend: a budget of 8 boxes of 343 points, of which the
+/// first box and three bisections (7 boxes) are evaluated at most. The interpolated Φ that
 /// the integrand reads is only C⁰ across cell faces, so beyond this adaptivity buys little;
 /// the estimate |K7 − G3| bounds the error of the cruder G3 rule and is pessimistic for the
 /// K7 result that is stored (the tests and docs/results/density-maps.md measure the true

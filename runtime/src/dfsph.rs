@@ -2,24 +2,31 @@
 //! (chapter 7, Sect. 7.5 "Incorporation into Existing Pressure Solvers").
 //!
 //! Particles are stored as structure of arrays ([`Particles`]). One [`Dfsph::step`]
-//! (Algorithm 6.1, lines 8–18):
+//! (Algorithm 6.1, lines 8–23):
 //!
 //! 1. non-pressure accelerations (gravity, XSPH viscosity) and the CFL time step
 //!    `Δt = λ · 0.4 · 2 r_p / ‖v_max‖` within `[Δt_min, Δt_max]` (λ = [`DfsphParams::cfl_factor`]);
 //!    predicted velocities `v*`;
 //! 2. the constant-density solver (Algorithm 6.3): at least 2 Jacobi iterations, until the
-//!    average predicted density error `(ρ* − ρ0)/ρ0` is below `η_ρ`; the prediction splits
+//!    average of the clamped predicted density errors `max(ρ* − ρ0, 0)/ρ0` is below `η_ρ`
+//!    (the thesis averages `ρ* − ρ0` unclamped; clamped, under-dense free-surface particles
+//!    cannot hide compression elsewhere); the prediction splits
 //!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B*`, with `ρ_B*` the first-order
 //!    `ρ_B + Δt (v*·∇ρ_B − ∇ρ_B·v_B)` by default, or the thesis' `ρ_B(x + Δt (v* − v_B))` with
 //!    each boundary advanced to `t + Δt` ([`BoundaryPrediction`]); negative pressures are clamped (`ρ* ≥ ρ0`) for free
-//!    surfaces; warm started from the last step's stiffness, rescaled by `(Δt_old/Δt)²`;
+//!    surfaces; warm started from half the last step's stiffness, rescaled by `(Δt_old/Δt)²`
+//!    (the factor ½ is SPlisHSPlasH's; the thesis starts from the full sum);
 //! 3. positions `x += Δt v*`; a particle that crossed a boundary surface (Φ < 0) is projected
 //!    back along ∇Φ (see [Penetration](#penetration)); every [`DfsphParams::resort_interval`]
 //!    steps the particle arrays are re-sorted along the z-order curve; neighbourhoods, densities
 //!    `ρ = Σ m_j W_ij + ρ_B` and factors `α_i = ρ_i / max(|Σ m_j ∇W_ij + ∇ρ_B|² + Σ |m_j ∇W_ij|², 10⁻⁶)`
 //!    (Eq. 6.10 with `f_{j←i} = 0` for the boundary);
-//! 4. the divergence-free solver (Algorithm 6.2): at least 1 iteration, until the average
-//!    `Dρ/Dt · Δt / ρ0` is below `η_div`; warm started; optional ([`DfsphParams::divergence`]).
+//! 4. the divergence-free solver (Algorithm 6.2): at least 1 iteration, until the average of
+//!    `max(Dρ/Dt, 0) · Δt / ρ0` is below `η_div`; a particle with fewer than 20 fluid
+//!    neighbours counts as 0 and is not corrected (SPlisHSPlasH's rule for sparse free
+//!    surfaces, not in the thesis; density-map boundaries add no neighbours, so it also
+//!    leaves out wall particles with fewer than 20 fluid neighbours); warm started from half
+//!    the last step's stiffness, rescaled by `Δt_old/Δt`; optional ([`DfsphParams::divergence`]).
 //!
 //! A density-map boundary acts on the fluid through `ρ_B` and `∇ρ_B` only, like a neighbour
 //! that receives no force: its pressure acceleration is `−(κ_i/ρ_i) ∇ρ_B`, and the force the
@@ -31,11 +38,12 @@
 //!
 //! [`Dfsph::pressures`] is `p_i = (κ_i + κ^v_i) ρ_i`, the stiffness of both solvers in the last
 //! step. In the interior of a resting column it is hydrostatic, `ρ0 g depth` within a few
-//! percent (tested). The layer of
-//! particles within the boundary's reach `r` carries the column's weight through the one-sided
-//! boundary force `(κ_i/ρ_i) ∇ρ_B`, whose integral over the layer is only the part of `ρ_B` the
-//! particles see, so its pressure is larger (about 3× for `r = 4 r_p`); it is a property of the
-//! boundary model, not of the fluid.
+//! percent (tested). The layer of particles near a boundary (`ρ_B > 0` up to `Φ < 2r`: γ of
+//! Eq. 7.6 reaches `r` beyond the surface and the kernel another `r`; its bulk lies within
+//! `Φ < r`) carries the column's weight through the one-sided boundary force
+//! `(κ_i/ρ_i) ∇ρ_B`, whose integral over the layer is only the part of `ρ_B` the particles
+//! see, so its pressure is larger (about 3× for `r = 4 r_p`); it is a property of the boundary
+//! model, not of the fluid.
 //!
 //! # Penetration
 //!
@@ -373,7 +381,8 @@ pub struct DfsphParams {
     pub viscosity: f64,
     /// Run the divergence-free solver (off reproduces the comparison of Fig. 6.4).
     pub divergence: bool,
-    /// Warm-start both solvers from the previous step's stiffness.
+    /// Warm-start both solvers from half the previous step's stiffness, rescaled to the new
+    /// time step (SPlisHSPlasH's factor ½; the thesis warm-starts from the full sum).
     pub warm_start: bool,
     /// Re-sort the particle arrays along the z-order curve every this many steps (0: never).
     pub resort_interval: usize,
@@ -747,8 +756,9 @@ impl Dfsph {
     /// through their pressures ([`Dfsph::pressures`]) against height reaches zero.
     ///
     /// Only the fluid's interior enters the fit: particles farther than the kernel support `r`
-    /// from every boundary (the layer within `r` of a wall carries the boundary force and a
-    /// larger pressure, see [Pressure](#pressure)), and more than `4 r_p` below the highest of
+    /// from every boundary (the layer within `r` of a wall carries most of the boundary force
+    /// and a larger pressure, see [Pressure](#pressure); `ρ_B` reaches on to `2r`, where it is
+    /// small, and those particles stay in the fit), and more than `4 r_p` below the highest of
     /// those, so that the free surface's under-dense layers (whose pressure the solvers clamp
     /// at zero) do not bend the line. The highest is taken after dropping the top 0.5 %, so a
     /// few splashes do not move it.
@@ -1368,7 +1378,8 @@ impl Dfsph {
         dt.clamp(p.dt_range[0], p.dt_range[1])
     }
 
-    /// Predicted velocities `v* = v + Δt (g + XSPH + surface tension)` into `self.v`.
+    /// Predicted velocities `v* = v + Δt (g + surface tension)`, then the XSPH blend
+    /// `v* += c Σ_j (m_j/ρ_j)(v_j − v_i) W_ij` (a velocity correction, no `Δt`), into `self.v`.
     ///
     /// Surface tension (Akinci et al. 2013), when γ > 0: with normals
     /// `n_i = r Σ_j (m_j/ρ_j) ∇W_ij` and `K_ij = 2ρ0/(ρ_i + ρ_j)`,
@@ -1634,7 +1645,7 @@ impl Dfsph {
             .for_each(|(x, vi)| *x += clamp_length(vi * dt, reach));
     }
 
-    /// One simulation step (Algorithm 6.1, lines 8–18).
+    /// One simulation step (Algorithm 6.1, lines 8–23).
     pub fn step(&mut self) -> StepStats {
         let n = self.particles.len();
         let p = self.params;
@@ -1757,7 +1768,7 @@ struct PairOutput<'a> {
 }
 
 /// One pass over the neighbour pairs, in parallel over chunks of particles: per-pair kernel
-/// values and gradients (kept for the solvers and XSPH), densities and factors α (Eq. 6.11).
+/// values and gradients (kept for the solvers and XSPH), densities and factors α (Eq. 6.10).
 fn pair_pass<K: Kernel>(
     w: &K,
     m: f64,

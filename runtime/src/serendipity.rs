@@ -65,7 +65,7 @@ impl Factors {
 /// ```
 /// use seam_runtime::serendipity::{node, shape_functions};
 /// let n = shape_functions(node(17));
-/// assert!((n[17] - 1.0).abs() < 1e-14 && n.iter().sum::<f64>() - 1.0 < 1e-14);
+/// assert!((n[17] - 1.0).abs() < 1e-14 && (n.iter().sum::<f64>() - 1.0).abs() < 1e-14);
 /// ```
 pub fn shape_functions(x: [f64; 3]) -> [f64; NODES] {
     let f = Factors::new(x);

@@ -34,7 +34,8 @@ The tolerance bounds the error estimate |K7 − G3| of each node's tensor Gauss�
 cubature, which is the error of the cruder G3 result; the stored K7 result is about ten times \
 more accurate (docs/results/density-maps.md: on the bunny at r = 0.1 and 50³ cells, 0.1 gives a \
 mean total error of 0.15 % of ρ0, against 0.12 % at 0.01 for 2.2× the time).\n\n\
-Defaults: ρ0 = 1000, cells of size r/2 (the thesis' setting), tolerance 0.1, f32 storage.\n\n\
+Defaults: ρ0 = 1000, cells of size r/2 (the thesis' inclined plane used r/4), tolerance 0.1, \
+f32 storage.\n\n\
 Examples:\n  seam bake density-map bunny.obj -o bunny-density.seam --support-radius 0.1\n  \
 seam bake density-map bunny-sdf.seam -o bunny-density.seam --support-radius 0.1 --resolution 50 50 50\n  \
 seam bake density-map tank.obj -o tank.seam --support-radius 0.02 --invert --volume-map"
