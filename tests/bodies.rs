@@ -540,3 +540,49 @@ fn sampled_boundaries_report_the_maps_distance_without_projecting() {
     sim.solver.params.sampled_distance = false;
     assert_eq!(sim.step().min_boundary_distance, f64::INFINITY);
 }
+
+#[test]
+fn the_advected_prediction_sees_a_keyframed_boundary_where_the_step_puts_it() {
+    // A paddle whose track turns at t = 0.05 (out, and back by 0.11; no repeat): the pose the
+    // advected density prediction uses for t + Δt (`Boundary::pose_at_step_end`) must be the
+    // pose the step leaves, across the turn too, where the explicit pose at the current
+    // velocity (what the prediction used before) is off.
+    let json = r#"{
+        "solver": { "particle_radius": 0.025, "boundary_prediction": "advected" },
+        "fluid": [ { "min": [-0.15, 0.03, -0.15], "max": [0.2, 0.15, 0.2] } ],
+        "boundaries": [
+            { "geometry": { "box": { "half": [0.3, 0.4, 0.3] } },
+              "translation": [0, 0.4, 0], "invert": true, "cell_size": 0.05 },
+            { "geometry": { "box": { "half": [0.03, 0.1, 0.1] } }, "cell_size": 0.05,
+              "motion": { "keyframed": { "keyframes": [
+                  { "time": 0.0, "translation": [-0.24, 0.15, 0.0] },
+                  { "time": 0.05, "translation": [-0.22, 0.15, 0.0] },
+                  { "time": 0.11, "translation": [-0.24, 0.15, 0.0] } ] } } }
+        ]
+    }"#;
+    let cache = tempfile::tempdir().unwrap();
+    let mut sim = simulate(json, &cache);
+    let dt = 0.004;
+    sim.solver.params.dt_range = [dt, dt];
+    let paddle = sim
+        .solver
+        .boundaries
+        .iter()
+        .position(|b| b.track.is_some())
+        .expect("the keyframed paddle");
+    let mut explicit_off = 0;
+    for _ in 0..30 {
+        let time = sim.solver.time();
+        let b = &sim.solver.boundaries[paddle];
+        let predicted = b.pose_at_step_end(time, dt);
+        let explicit = b.pose_after(dt);
+        if (explicit.1 - predicted.1).norm() > 1e-9 {
+            explicit_off += 1;
+        }
+        sim.solver.step();
+        let b = &sim.solver.boundaries[paddle];
+        assert_eq!((b.rotation, b.translation), predicted, "t = {time}");
+    }
+    // The turn at 0.05 and the stop at 0.11 each fall inside a step (of 0.004).
+    assert!(explicit_off >= 2, "{explicit_off}");
+}

@@ -356,6 +356,19 @@ impl Boundary {
         let rotation = UnitQuaternion::from_scaled_axis(self.angular_velocity * dt) * self.rotation;
         (rotation, self.translation + self.linear_velocity * dt)
     }
+
+    /// The pose at `time + dt` that the advected density prediction uses
+    /// ([`BoundaryPrediction::Advected`], thesis Sect. 7.4: the boundary at `t + Δt`): for a
+    /// keyframed boundary without a body the track's pose then, which is where
+    /// [`Dfsph::step`] puts it even where the track turns within the step; otherwise
+    /// [`Boundary::pose_after`] (exact for constant velocities; a body is integrated after
+    /// the solve, so this is its prediction).
+    pub fn pose_at_step_end(&self, time: f64, dt: f64) -> (UnitQuaternion<f64>, Vector3<f64>) {
+        match &self.track {
+            Some(track) if self.body.is_none() => track.pose(time + dt),
+            _ => self.pose_after(dt),
+        }
+    }
 }
 
 /// Solver parameters (defaults of the thesis and SPlisHSPlasH).
@@ -1481,7 +1494,12 @@ impl Dfsph {
         // κ scales with 1/Δt²: the last step's stiffness rescaled to this step.
         let warm = std::mem::take(&mut self.particles.kappa);
         let mut w = self.begin_solve(&warm, 0.5 * (self.last_dt / dt).powi(2), dt);
-        let poses: Vec<_> = self.boundaries.iter().map(|b| b.pose_after(dt)).collect();
+        let time = self.time;
+        let poses: Vec<_> = self
+            .boundaries
+            .iter()
+            .map(|b| b.pose_at_step_end(time, dt))
+            .collect();
         let linear = p.boundary_prediction == BoundaryPrediction::Linear;
         let mut iter = 0;
         loop {
