@@ -29,7 +29,8 @@ The grid covers the boundary's bounding box padded by 2r + |T| + one cell on eve
 cells with Φ_min < 2r and Φ_max > −r are stored, each cell's Φ range bounded from its centre value \
 and the 1-Lipschitz property of a distance, so no cell a particle can reach is culled. ρB (Eq. 7.5, \
 γ of Eq. 7.6, cubic spline kernel of support r) is integrated at every node of a kept cell by \
-adaptive Gauss–Kronrod quadrature in spherical coordinates, to --tolerance × ρ0 per node.\n\n\
+adaptive Gauss–Kronrod quadrature in spherical coordinates, to --tolerance × ρ0 per node \
+within a budget of 7 boxes of 343 points (nodes left above it are counted in the summary).\n\n\
 The tolerance bounds the error estimate |K7 − G3| of each node's tensor Gauss–Kronrod \
 cubature, which is the error of the cruder G3 result; the stored K7 result is about ten times \
 more accurate (docs/results/density-maps.md: on the bunny at r = 0.1 and 50³ cells, 0.1 gives a \
@@ -71,7 +72,8 @@ pub(crate) struct DensityArgs {
     /// Also store the volume map of Bender et al. 2019 (SPlisHSPlasH's boundary volume).
     #[arg(long)]
     volume_map: bool,
-    /// Integration error target per node, relative to ρ0.
+    /// Integration error target per node, relative to ρ0 (each node spends at most 7 boxes of
+    /// 343 points; the summary counts the nodes left above the target).
     #[arg(long, value_name = "EPS", default_value_t = 0.1)]
     tolerance: f64,
     /// Node storage precision.
