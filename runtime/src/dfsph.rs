@@ -25,7 +25,8 @@
 //!    `max(Dρ/Dt, 0) · Δt / ρ0` is below `η_div`; a particle with fewer than 20 fluid
 //!    neighbours counts as 0 and is not corrected (SPlisHSPlasH's rule for sparse free
 //!    surfaces, not in the thesis; density-map boundaries add no neighbours, so it also
-//!    leaves out wall particles with fewer than 20 fluid neighbours); warm started from half
+//!    leaves out wall particles with fewer than 20 fluid neighbours; counting the boundary as
+//!    neighbours was measured and not adopted: docs/results/sph.md); warm started from half
 //!    the last step's stiffness, rescaled by `Δt_old/Δt`; optional ([`DfsphParams::divergence`]).
 //!
 //! A density-map boundary acts on the fluid through `ρ_B` and `∇ρ_B` only, like a neighbour
