@@ -165,6 +165,48 @@ fn particles_placed_inside_a_wall_are_pushed_out_and_runs_do_not_depend_on_threa
     assert_eq!(a.particles.id, b.particles.id);
 }
 
+/// The warm starts reuse the last step's stiffness, which is a pressure (`p = κρ`, the
+/// hydrostatic pressure at rest whatever the step): when the step shrinks it must not be scaled
+/// up. Scaled by `(Δt_old/Δt)²`, as SPlisHSPlasH does, the warm start after a drop from 5 ms
+/// to 1 ms applies 12.5 times the stiffness the settled column needs (half of it, 25 times),
+/// and the column jumps: kinetic energy 0.07 → 0.44 J; without the scaling it stays at 0.08 J.
+#[test]
+fn a_settled_column_stays_at_rest_when_the_time_step_drops() {
+    let pr = 0.025;
+    let r = 4.0 * pr;
+    let map = tank_map([0.2, 0.3, 0.2], r);
+    let inset = 0.5 * r;
+    let fluid = Particles::block(
+        [-0.2 + inset, -0.3 + inset, -0.2 + inset],
+        [0.2 - inset, -0.3 + inset + 0.3, 0.2 - inset],
+        pr,
+    );
+    let params = DfsphParams {
+        particle_radius: pr,
+        viscosity: 0.05,
+        ..DfsphParams::default()
+    };
+    let mut sim = Dfsph::new(params, fluid, vec![Boundary::fixed(map)]);
+    let mut settled = 0.0;
+    while sim.time() < 1.0 {
+        settled = sim.step().kinetic_energy;
+    }
+    let weight = sim.mass() * sim.particles.len() as f64 * 9.81;
+    sim.params.dt_range = [1e-3, 1e-3];
+    let mut peak: f64 = 0.0;
+    for _ in 0..10 {
+        let s = sim.step();
+        assert_eq!(s.dt, 1e-3);
+        peak = peak.max(s.kinetic_energy);
+    }
+    println!("settled {settled} J, after the drop at most {peak} J (weight {weight} N)");
+    // The fluid may gain no more than the energy of lifting it by 0.2 mm.
+    assert!(
+        peak < 2.0 * settled + 2e-4 * weight,
+        "settled {settled} J, after the drop {peak} J"
+    );
+}
+
 /// `max |x − c| / rms |x − c|` over the particles: √3 for a solid cube (1.57 for this 10³
 /// lattice), √(5/3) ≈ 1.29 for a solid ball.
 fn corner_ratio(x: &[Vector3<f64>]) -> f64 {

@@ -14,8 +14,9 @@
 //!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B*`, with `ρ_B*` the first-order
 //!    `ρ_B + Δt (v*·∇ρ_B − ∇ρ_B·v_B)` by default, or the thesis' `ρ_B(x + Δt (v* − v_B))` with
 //!    each boundary advanced to `t + Δt` ([`BoundaryPrediction`]); negative pressures are clamped (`ρ* ≥ ρ0`) for free
-//!    surfaces; warm started from half the last step's stiffness, rescaled by `(Δt_old/Δt)²`
-//!    (the factor ½ is SPlisHSPlasH's; the thesis starts from the full sum);
+//!    surfaces; warm started from half the last step's stiffness (the factor ½ is
+//!    SPlisHSPlasH's; the thesis starts from the full sum), not rescaled when the step changes
+//!    (see [Warm starts](#warm-starts));
 //! 3. positions `x += Δt v*`; a particle that crossed a boundary surface (Φ < 0) is projected
 //!    back along ∇Φ (see [Penetration](#penetration)); every [`DfsphParams::resort_interval`]
 //!    steps the particle arrays are re-sorted along the z-order curve; neighbourhoods, densities
@@ -27,13 +28,27 @@
 //!    surfaces, not in the thesis; density-map boundaries add no neighbours, so it also
 //!    leaves out wall particles with fewer than 20 fluid neighbours; counting the boundary as
 //!    neighbours was measured and not adopted: docs/results/sph.md); warm started from half
-//!    the last step's stiffness, rescaled by `Δt_old/Δt`; optional ([`DfsphParams::divergence`]).
+//!    the last step's stiffness, likewise not rescaled; optional ([`DfsphParams::divergence`]).
 //!
 //! A density-map boundary acts on the fluid through `ρ_B` and `∇ρ_B` only, like a neighbour
 //! that receives no force: its pressure acceleration is `−(κ_i/ρ_i) ∇ρ_B`, and the force the
 //! particle exerts on it is `m_i (p_i/ρ_i²) ∇ρ_B` with `p_i = κ_i ρ_i` (Sect. 7.5).
 //! Boundaries are `(shared map, rigid transform, velocity)` ([`Boundary`]), so many instances
 //! of one map cost one map, and moving bodies use the same interface.
+//!
+//! # Warm starts
+//!
+//! Both stiffness values are pressures: `p_i = (κ_i + κ^v_i) ρ_i` (below), the hydrostatic
+//! pressure of a resting column whatever the step size, since a step's density error grows
+//! with `Δt²` (`Δt` for the divergence error) while the stiffness divides it by `Δt²` (`Δt`).
+//! So the warm start reuses them as they are when the step changes (the thesis' "line 7 is
+//! evaluated once ... using the resulting values"). SPlisHSPlasH rescales them by
+//! `(Δt_old/Δt)²` and `Δt_old/Δt`, which treats them as impulses: when the CFL step shrinks
+//! because a particle sped up, that scaling multiplies the warm start's velocity change by
+//! `Δt_old²/Δt²`, so the particle speeds up further and the step shrinks again. It blew up a
+//! scene with thin paddles, where a lone particle pressed against a paddle had its stiffness
+//! grow by exactly that factor, tenfold in four steps, and it makes a settled column jump when
+//! the step drops from 5 to 1 ms (tested); see docs/results/sph.md.
 //!
 //! # Pressure
 //!
@@ -395,8 +410,9 @@ pub struct DfsphParams {
     pub viscosity: f64,
     /// Run the divergence-free solver (off reproduces the comparison of Fig. 6.4).
     pub divergence: bool,
-    /// Warm-start both solvers from half the previous step's stiffness, rescaled to the new
-    /// time step (SPlisHSPlasH's factor ½; the thesis warm-starts from the full sum).
+    /// Warm-start both solvers from half the previous step's stiffness (SPlisHSPlasH's factor
+    /// ½; the thesis warm-starts from the full sum), not rescaled with the step (see
+    /// [Warm starts](crate::dfsph#warm-starts)).
     pub warm_start: bool,
     /// Re-sort the particle arrays along the z-order curve every this many steps (0: never).
     pub resort_interval: usize,
@@ -666,7 +682,6 @@ pub struct Dfsph {
     v: Vec<Vector3<f64>>,
     work: Work,
     time: f64,
-    last_dt: f64,
     steps: usize,
 }
 
@@ -705,7 +720,6 @@ impl Dfsph {
             boundaries,
             bodies: Vec::new(),
             time: 0.0,
-            last_dt: params.dt_range[1],
             steps: 0,
         };
         let mut t = StepTimings::default();
@@ -1492,9 +1506,9 @@ impl Dfsph {
         let n = self.particles.len();
         let p = self.params;
         let rho0 = p.rest_density;
-        // κ scales with 1/Δt²: the last step's stiffness rescaled to this step.
+        // κ is a pressure: reused as it is whatever the step (module docs, "Warm starts").
         let warm = std::mem::take(&mut self.particles.kappa);
-        let mut w = self.begin_solve(&warm, 0.5 * (self.last_dt / dt).powi(2), dt);
+        let mut w = self.begin_solve(&warm, 0.5, dt);
         let time = self.time;
         let poses: Vec<_> = self
             .boundaries
@@ -1551,7 +1565,7 @@ impl Dfsph {
         let p = self.params;
         let rho0 = p.rest_density;
         let warm = std::mem::take(&mut self.particles.kappa_v);
-        let mut w = self.begin_solve(&warm, 0.5 * self.last_dt / dt, dt);
+        let mut w = self.begin_solve(&warm, 0.5, dt);
         let mut iter = 0;
         let mut avg;
         loop {
@@ -1627,13 +1641,12 @@ impl Dfsph {
                 )
             })
             .collect();
-        let (warm_start, last_dt) = (self.params.warm_start, self.last_dt);
+        let warm_start = self.params.warm_start;
         self.params.warm_start = false;
         let mut timings = StepTimings::default();
         let mut steps = 0;
         let mut error = max_error(&self.particles.density);
         while steps < max_iterations && error > tolerance {
-            self.last_dt = dt;
             self.v.clear();
             self.v.resize(n, Vector3::zeros());
             self.solve_density(dt);
@@ -1648,7 +1661,6 @@ impl Dfsph {
             b.angular_velocity = ang;
         }
         self.params.warm_start = warm_start;
-        self.last_dt = last_dt;
         self.particles.kappa.iter_mut().for_each(|k| *k = 0.0);
         self.particles.kappa_v.iter_mut().for_each(|k| *k = 0.0);
         (steps, error)
@@ -1722,7 +1734,6 @@ impl Dfsph {
         t.divergence_solver = start.elapsed().as_secs_f64();
         std::mem::swap(&mut self.particles.v, &mut self.v);
         self.time += dt;
-        self.last_dt = dt;
         // Statistics.
         let (mut sum, mut max) = (0.0, 0.0f64);
         for r in &self.particles.density {
