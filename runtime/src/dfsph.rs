@@ -45,10 +45,11 @@
 //! evaluated once ... using the resulting values"). SPlisHSPlasH rescales them by
 //! `(Δt_old/Δt)²` and `Δt_old/Δt`, which treats them as impulses: when the CFL step shrinks
 //! because a particle sped up, that scaling multiplies the warm start's velocity change by
-//! `Δt_old²/Δt²`, so the particle speeds up further and the step shrinks again. It blew up a
-//! scene with thin paddles, where a lone particle pressed against a paddle had its stiffness
-//! grow by exactly that factor, tenfold in four steps, and it makes a settled column jump when
-//! the step drops from 5 to 1 ms (tested); see docs/results/sph.md.
+//! `Δt_old²/Δt²`, so the particle speeds up further and the step shrinks again. With a
+//! variant of the neighbour rule below it blew up a scene with thin paddles, where a lone
+//! particle pressed against a paddle had its stiffness grow by exactly that factor, tenfold in
+//! four steps (with the rule as it is the same happened, milder), and it makes a settled column
+//! jump when the step drops from 5 to 1 ms (tested); see docs/results/sph.md.
 //!
 //! # Pressure
 //!
