@@ -51,6 +51,13 @@
 //! four steps (with the rule as it is the same happened, milder), and it makes a settled column
 //! jump when the step drops from 5 to 1 ms (tested); see docs/results/sph.md.
 //!
+//! The share reused is ½ (SPlisHSPlasH's), not the thesis' full sum. Both solvers correct
+//! compression only, so every iteration adds stiffness `k_i ≥ 0` and a solve never ends below
+//! its warm start: with the full sum the stiffness can only grow from step to step. Measured on
+//! the dam break at fixed steps (docs/results/sph.md): the full sum went unstable at every step
+//! from 0.5 to 4 ms, ¾ left up to 0.5 % compression after the step at 0.5–1 ms (½: 0.0002–0.001 %), and
+//! ¼ needed 30 % more constant-density iterations at 4 ms than ½.
+//!
 //! # Pressure
 //!
 //! [`Dfsph::pressures`] is `p_i = (κ_i + κ^v_i) ρ_i`, the stiffness of both solvers in the last
@@ -95,6 +102,12 @@ use crate::keyframes::KeyframeTrack;
 use crate::neighborhood::NeighborSearch;
 use crate::particle_boundary::ParticleBoundary;
 use crate::rigid_body::{BodyId, RigidBody};
+
+/// The share of the last step's stiffness a solver starts from when warm starts are on, reused
+/// as it is whatever the step: SPlisHSPlasH's ½, not the thesis' full sum (Sect. 6.5), which
+/// ratchets up with the clamped errors (module docs, "Warm starts"; ¼, ½, ¾ and 1 measured in
+/// docs/results/sph.md).
+const WARM_START_FRACTION: f64 = 0.5;
 
 /// Fluid particles, structure of arrays.
 #[derive(Debug, Clone, Default)]
@@ -1466,14 +1479,15 @@ impl Dfsph {
     }
 
     /// Takes the solver buffers, with `self.v` as the velocities to correct and `k_sum` set to
-    /// the warm start `warm · scale` (applied to the velocities when warm starts are on).
-    fn begin_solve(&mut self, warm: &[f64], scale: f64, dt: f64) -> Work {
+    /// the warm start `warm · WARM_START_FRACTION` (applied to the velocities when warm starts
+    /// are on).
+    fn begin_solve(&mut self, warm: &[f64], dt: f64) -> Work {
         let mut w = std::mem::take(&mut self.work);
         w.v = std::mem::take(&mut self.v);
         w.k_sum.fill(0.0);
         if self.params.warm_start {
             for (ks, kp) in w.k_sum.iter_mut().zip(warm) {
-                *ks = kp * scale;
+                *ks = kp * WARM_START_FRACTION;
             }
             self.apply_stiffness(&w.k_sum, dt, &mut w.v);
         }
@@ -1509,7 +1523,7 @@ impl Dfsph {
         let rho0 = p.rest_density;
         // κ is a pressure: reused as it is whatever the step (module docs, "Warm starts").
         let warm = std::mem::take(&mut self.particles.kappa);
-        let mut w = self.begin_solve(&warm, 0.5, dt);
+        let mut w = self.begin_solve(&warm, dt);
         let time = self.time;
         let poses: Vec<_> = self
             .boundaries
@@ -1566,7 +1580,7 @@ impl Dfsph {
         let p = self.params;
         let rho0 = p.rest_density;
         let warm = std::mem::take(&mut self.particles.kappa_v);
-        let mut w = self.begin_solve(&warm, 0.5, dt);
+        let mut w = self.begin_solve(&warm, dt);
         let mut iter = 0;
         let mut avg;
         loop {
