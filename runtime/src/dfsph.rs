@@ -14,9 +14,9 @@
 //!    fluid and boundary (Sect. 7.5): `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B*`, with `ρ_B*` the first-order
 //!    `ρ_B + Δt (v*·∇ρ_B − ∇ρ_B·v_B)` by default, or the thesis' `ρ_B(x + Δt (v* − v_B))` with
 //!    each boundary advanced to `t + Δt` ([`BoundaryPrediction`]); negative pressures are clamped (`ρ* ≥ ρ0`) for free
-//!    surfaces; warm started from half the last step's stiffness (the factor ½ is
-//!    SPlisHSPlasH's; the thesis starts from the full sum), not rescaled when the step changes
-//!    (see [Warm starts](#warm-starts));
+//!    surfaces; warm started from half the last step's total stiffness (the thesis reuses the
+//!    last solve's own sum in full), not rescaled when the step changes (see
+//!    [Warm starts](#warm-starts));
 //! 3. positions `x += Δt v*`; a particle that crossed a boundary surface (Φ < 0) is projected
 //!    back along ∇Φ (see [Penetration](#penetration)); every [`DfsphParams::resort_interval`]
 //!    steps the particle arrays are re-sorted along the z-order curve; neighbourhoods, densities
@@ -51,12 +51,16 @@
 //! four steps (with the rule as it is the same happened, milder), and it makes a settled column
 //! jump when the step drops from 5 to 1 ms (tested); see docs/results/sph.md.
 //!
-//! The share reused is ½ (SPlisHSPlasH's), not the thesis' full sum. Both solvers correct
-//! compression only, so every iteration adds stiffness `k_i ≥ 0` and a solve never ends below
-//! its warm start: with the full sum the stiffness can only grow from step to step. Measured on
-//! the dam break at fixed steps (docs/results/sph.md): the full sum went unstable at every step
-//! from 0.5 to 4 ms, ¾ left up to 0.5 % compression after the step at 0.5–1 ms (½: 0.0002–0.001 %), and
-//! ¼ needed 30 % more constant-density iterations at 4 ms than ½.
+//! What is reused is half the last step's total stiffness, its own warm start included
+//! (`κ_n = ½ κ_{n−1} + C_n`, `C_n` the stiffness the iterations add), so a pressure no longer
+//! needed decays geometrically. The thesis reuses the last solve's own sum in full
+//! (`κ_n = C_{n−1} + C_n`); SPlisHSPlasH does too but applies it only to particles predicted
+//! to compress. Measured (docs/results/sph.md, "Warm-start schemes"): the full total ratchets
+//! up, since both solvers correct compression only (`k_i ≥ 0`), and is unstable; the thesis'
+//! scheme needs 2.00 instead of 3.11 density iterations on the dam break at 4 ms, but a resting
+//! column keeps oscillating (`C_n` and `C_{n−1}` alternate); with SPlisHSPlasH's gate it
+//! settles, but the yes/no gate amplifies small perturbations tenfold. None was better on
+//! every count, so ½ of the total stays.
 //!
 //! # Pressure
 //!
@@ -103,10 +107,9 @@ use crate::neighborhood::NeighborSearch;
 use crate::particle_boundary::ParticleBoundary;
 use crate::rigid_body::{BodyId, RigidBody};
 
-/// The share of the last step's stiffness a solver starts from when warm starts are on, reused
-/// as it is whatever the step: SPlisHSPlasH's ½, not the thesis' full sum (Sect. 6.5), which
-/// ratchets up with the clamped errors (module docs, "Warm starts"; ¼, ½, ¾ and 1 measured in
-/// docs/results/sph.md).
+/// The share of the last step's total stiffness a solver starts from when warm starts are on,
+/// reused as it is whatever the step (module docs, "Warm starts"; ¼, ¾, 1 and the thesis'
+/// scheme measured in docs/results/sph.md, "Warm-start schemes").
 const WARM_START_FRACTION: f64 = 0.5;
 
 /// Fluid particles, structure of arrays.
@@ -424,8 +427,8 @@ pub struct DfsphParams {
     pub viscosity: f64,
     /// Run the divergence-free solver (off reproduces the comparison of Fig. 6.4).
     pub divergence: bool,
-    /// Warm-start both solvers from half the previous step's stiffness (SPlisHSPlasH's factor
-    /// ½; the thesis warm-starts from the full sum), not rescaled with the step (see
+    /// Warm-start both solvers from half the previous step's total stiffness (the thesis
+    /// reuses the last solve's own sum in full), not rescaled with the step (see
     /// [Warm starts](crate::dfsph#warm-starts)).
     pub warm_start: bool,
     /// Re-sort the particle arrays along the z-order curve every this many steps (0: never).
