@@ -59,7 +59,7 @@
 //! up, since both solvers correct compression only (`k_i ≥ 0`), and is unstable; the thesis'
 //! scheme needs 2.00 instead of 3.11 density iterations on the dam break at 4 ms, but a resting
 //! column keeps oscillating (`C_n` and `C_{n−1}` alternate); with SPlisHSPlasH's gate it
-//! settles and removes most fast spray, but the yes/no gate amplifies small perturbations
+//! settles and cuts the fast spray, but the yes/no gate amplifies small perturbations
 //! tenfold (a gate on Seam's total also weakens friction, which follows the last step's
 //! pressure). None was better on every count, so ½ of the total stays.
 //!
