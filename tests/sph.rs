@@ -8,7 +8,7 @@ use seam_bake::density_bake::{self, CellSpec, DensityOptions};
 use seam_bake::shapes::Shape;
 use seam_formats::{Aabb, Container, Manifest};
 use seam_runtime::boundary::DensityMap;
-use seam_runtime::dfsph::{Boundary, Dfsph, DfsphParams, Particles};
+use seam_runtime::dfsph::{Boundary, Dfsph, DfsphParams, Particles, StepStats, WarmStartScheme};
 
 /// An inverted density map of the box `[-half, half]` (a closed tank) for support radius `r`.
 fn tank_map(half: [f64; 3], r: f64) -> Arc<DensityMap> {
@@ -32,8 +32,10 @@ fn tank_map(half: [f64; 3], r: f64) -> Arc<DensityMap> {
     Arc::new(DensityMap::from_container(Arc::new(Container::from_bytes(&bytes).unwrap())).unwrap())
 }
 
-#[test]
-fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls() {
+/// A column at rest in a closed tank for 2 s with warm-start `scheme`: the last step, the peak
+/// kinetic energy, the interior pressure against ρ0 g depth and the mean constant-density
+/// iterations per step, both over the last 0.5 s. Asserts Φ > 0 and finite positions every step.
+fn resting_column(scheme: WarmStartScheme) -> (StepStats, f64, f64, f64) {
     let pr = 0.025;
     let r = 4.0 * pr;
     let map = tank_map([0.35, 0.45, 0.35], r);
@@ -51,6 +53,7 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
     let params = DfsphParams {
         particle_radius: pr,
         viscosity: 0.05,
+        warm_start_scheme: scheme,
         ..DfsphParams::default()
     };
     let mut sim = Dfsph::new(params, fluid, vec![Boundary::fixed(map)]);
@@ -61,11 +64,12 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
     // spacings below the surface: the layer within r of a wall carries the column through the
     // one-sided boundary force and has a larger pressure by design (see `dfsph`).
     let (mut num, mut den) = (0.0, 0.0);
+    let (mut iterations, mut late_steps) = (0, 0);
     while sim.time() < 2.0 {
         let s = sim.step();
         assert!(
             s.min_boundary_distance > 0.0,
-            "a particle entered the wall at t = {}: {s:?}",
+            "{scheme:?}: a particle entered the wall at t = {}: {s:?}",
             sim.time()
         );
         assert!(
@@ -76,6 +80,8 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
         );
         peak_energy = peak_energy.max(s.kinetic_energy);
         if sim.time() > 1.5 {
+            iterations += s.density_iterations;
+            late_steps += 1;
             // The free surface where the column actually settled: the particle masses
             // (0.8 ρ0 (2r_p)³) make it lower than the block's initial top.
             let top = sim.particles.x.iter().map(|x| x.y).fold(f64::MIN, f64::max) + pr;
@@ -91,15 +97,40 @@ fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls()
         last = Some(s);
     }
     let s = last.unwrap();
-    println!("{n} particles, last step {s:?}, peak kinetic energy {peak_energy}");
-    assert!(s.avg_density_error < 2e-3, "{s:?}");
-    assert!(
-        s.kinetic_energy < 0.2 * peak_energy.max(1e-12) || s.kinetic_energy < 1e-4,
-        "{s:?}"
+    let mean_iterations = iterations as f64 / late_steps.max(1) as f64;
+    println!(
+        "{scheme:?}: {n} particles, last step {s:?}, peak kinetic energy {peak_energy}, \
+         pressure / (ρ0 g depth) in the interior {}, density iterations over the last 0.5 s \
+         {mean_iterations:.2}",
+        num / den
     );
-    let ratio = num / den;
-    println!("pressure / (ρ0 g depth) in the interior: {ratio}");
-    assert!((ratio - 1.0).abs() < 0.05, "pressure ratio {ratio}");
+    (s, peak_energy, num / den, mean_iterations)
+}
+
+#[test]
+fn a_resting_column_reaches_hydrostatic_equilibrium_and_never_enters_the_walls() {
+    let mut iterations = Vec::new();
+    for scheme in [WarmStartScheme::HalfTotal, WarmStartScheme::ThesisGated] {
+        let (s, peak_energy, ratio, mean) = resting_column(scheme);
+        assert!(s.avg_density_error < 2e-3, "{scheme:?}: {s:?}");
+        assert!(
+            s.kinetic_energy < 0.2 * peak_energy.max(1e-12) || s.kinetic_energy < 1e-4,
+            "{scheme:?}: {s:?}"
+        );
+        assert!(
+            (ratio - 1.0).abs() < 0.05,
+            "{scheme:?}: pressure ratio {ratio}"
+        );
+        iterations.push(mean);
+    }
+    // At rest the thesis' warm start carries the hydrostatic pressure over whole; half the
+    // total has to rebuild half of it every step (docs/results/sph.md, "Warm-start schemes").
+    assert!(
+        iterations[1] < 0.75 * iterations[0],
+        "density iterations at rest: half total {}, thesis gated {}",
+        iterations[0],
+        iterations[1]
+    );
 }
 
 #[test]

@@ -23,7 +23,7 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Unit, UnitQuaternion, Vector3};
-use seam_runtime::dfsph::{BoundaryPrediction, DfsphParams, Particles};
+use seam_runtime::dfsph::{BoundaryPrediction, DfsphParams, Particles, WarmStartScheme};
 use serde::{Deserialize, Serialize};
 
 use crate::shapes::Shape;
@@ -133,6 +133,9 @@ pub struct SolverSpec {
     /// Warm-start both solvers.
     #[serde(default = "default_true")]
     pub warm_start: bool,
+    /// What the warm starts reuse: `"half_total"` (the default) or `"thesis_gated"`.
+    #[serde(default)]
+    pub warm_start_scheme: WarmStartSchemeSpec,
     /// Iteration limit of each solver.
     #[serde(default = "default_max_iterations")]
     pub max_iterations: usize,
@@ -174,6 +177,17 @@ pub enum BoundaryPredictionSpec {
     /// First-order Taylor prediction (the default).
     #[default]
     Linear,
+}
+
+/// `"solver.warm_start_scheme"`: see [`seam_runtime::dfsph::WarmStartScheme`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WarmStartSchemeSpec {
+    /// Half the last step's total stiffness, at every particle (the default).
+    #[default]
+    HalfTotal,
+    /// The thesis' last solve's sum in full, at particles predicted to compress.
+    ThesisGated,
 }
 
 fn default_contact_friction() -> f64 {
@@ -941,6 +955,10 @@ impl Scene {
             viscosity: s.viscosity,
             divergence: s.divergence_solver,
             warm_start: s.warm_start,
+            warm_start_scheme: match s.warm_start_scheme {
+                WarmStartSchemeSpec::HalfTotal => WarmStartScheme::HalfTotal,
+                WarmStartSchemeSpec::ThesisGated => WarmStartScheme::ThesisGated,
+            },
             resort_interval: s.resort_interval,
             surface_tension: s.surface_tension,
             contact_friction: s.contact_friction,
@@ -998,6 +1016,26 @@ mod tests {
         assert_eq!(s.particles().len(), 9 * 9 * 9);
         assert_eq!(s.particle_count(), 729.0);
         assert_eq!(s.fluid[0].inside, StartInside::PushOut);
+        assert_eq!(p.warm_start_scheme, WarmStartScheme::HalfTotal);
+    }
+
+    #[test]
+    fn the_warm_start_scheme_is_read_and_a_wrong_one_named() {
+        let with = |v: &str| {
+            MINIMAL.replace(
+                "\"particle_radius\": 0.025 }",
+                &format!("\"particle_radius\": 0.025, \"warm_start_scheme\": {v} }}"),
+            )
+        };
+        let s = Scene::from_json(&with("\"thesis_gated\"")).unwrap();
+        assert_eq!(s.params().warm_start_scheme, WarmStartScheme::ThesisGated);
+        let s = Scene::from_json(&with("\"half_total\"")).unwrap();
+        assert_eq!(s.params().warm_start_scheme, WarmStartScheme::HalfTotal);
+        let e = Scene::from_json(&with("\"full\"")).unwrap_err().to_string();
+        assert!(
+            e.contains("unknown variant `full`") && e.contains("thesis_gated"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -61,7 +61,8 @@
 //! column keeps oscillating (`C_n` and `C_{n−1}` alternate); with SPlisHSPlasH's gate it
 //! settles and cuts the fast spray, but the yes/no gate amplifies small perturbations
 //! tenfold (a gate on Seam's total also weakens friction, which follows the last step's
-//! pressure). None was better on every count, so ½ of the total stays.
+//! pressure). None was better on every count, so ½ of the total stays the default; the
+//! thesis' scheme with the gate is [`WarmStartScheme::ThesisGated`].
 //!
 //! # Pressure
 //!
@@ -432,6 +433,9 @@ pub struct DfsphParams {
     /// reuses the last solve's own sum in full), not rescaled with the step (see
     /// [Warm starts](crate::dfsph#warm-starts)).
     pub warm_start: bool,
+    /// What a warm start reuses and where: Seam's half of the total (the default) or the
+    /// thesis' last solve's sum, gated as in SPlisHSPlasH ([`WarmStartScheme`]).
+    pub warm_start_scheme: WarmStartScheme,
     /// Re-sort the particle arrays along the z-order curve every this many steps (0: never).
     pub resort_interval: usize,
     /// Surface tension coefficient γ of Akinci et al. 2013 (cohesion and curvature; 0: off).
@@ -480,6 +484,32 @@ pub enum BoundaryPrediction {
     Linear,
 }
 
+/// What the warm start of both solvers reuses ([`DfsphParams::warm_start_scheme`]; module
+/// docs, "Warm starts"). `C_n` is the stiffness the iterations of step n's solve add, `κ_n` the
+/// total applied in step n; pressures ([`Dfsph::pressures`]), friction and the impulses on
+/// bodies use `κ_n` either way. Measured against each other in docs/results/sph.md,
+/// "Warm-start schemes".
+///
+/// ```
+/// use seam_runtime::dfsph::{DfsphParams, WarmStartScheme};
+/// assert_eq!(DfsphParams::default().warm_start_scheme, WarmStartScheme::HalfTotal);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum WarmStartScheme {
+    /// Half the last step's total, its own warm start included, at every particle:
+    /// `κ_n = ½ κ_{n−1} + C_n`. A pressure no longer needed decays geometrically.
+    #[default]
+    HalfTotal,
+    /// The thesis' scheme (Sect. 6.5: the stiffness "summed up ... during the iterative
+    /// process", applied once before the next solve): the last solve's own sum in full,
+    /// `κ_n = C_{n−1} + C_n`, but only at particles predicted to compress at the start of the
+    /// solve (SPlisHSPlasH's gate; without it a resting column keeps oscillating). Fewer
+    /// iterations where the fluid rests and less fast spray; costs one more neighbour pass per
+    /// solve and two more numbers per particle, and the yes/no gate makes the flow more
+    /// sensitive to small perturbations.
+    ThesisGated,
+}
+
 impl Default for DfsphParams {
     fn default() -> Self {
         DfsphParams {
@@ -494,6 +524,7 @@ impl Default for DfsphParams {
             viscosity: 0.01,
             divergence: true,
             warm_start: true,
+            warm_start_scheme: WarmStartScheme::HalfTotal,
             resort_interval: 100,
             surface_tension: 0.0,
             contact_friction: 0.3,
@@ -699,6 +730,9 @@ pub struct Dfsph {
     /// Predicted velocities (between the solvers) and the solver buffers.
     v: Vec<Vector3<f64>>,
     work: Work,
+    /// The last solves' own sums `C` (density, divergence) for
+    /// [`WarmStartScheme::ThesisGated`]; empty otherwise, or when the particles changed.
+    solve_sums: [Vec<f64>; 2],
     time: f64,
     steps: usize,
 }
@@ -733,6 +767,7 @@ impl Dfsph {
                 k: vec![0.0; n],
                 k_sum: vec![0.0; n],
             },
+            solve_sums: [Vec::new(), Vec::new()],
             params,
             particles,
             boundaries,
@@ -1323,6 +1358,11 @@ impl Dfsph {
             self.v = order.iter().map(|&i| v[i as usize]).collect();
             let at = std::mem::take(&mut self.at);
             self.at = order.iter().map(|&i| at[i as usize]).collect();
+            for sums in &mut self.solve_sums {
+                if sums.len() == order.len() {
+                    *sums = order.iter().map(|&i| sums[i as usize]).collect();
+                }
+            }
             self.search = search(&self.particles.x, self.kernel.radius());
         }
         t.neighborhood += start.elapsed().as_secs_f64();
@@ -1482,20 +1522,55 @@ impl Dfsph {
             });
     }
 
-    /// Takes the solver buffers, with `self.v` as the velocities to correct and `k_sum` set to
-    /// the warm start `warm · WARM_START_FRACTION` (applied to the velocities when warm starts
-    /// are on).
-    fn begin_solve(&mut self, warm: &[f64], dt: f64) -> Work {
+    /// Takes the solver buffers, with `self.v` as the velocities to correct and `k_sum` zero.
+    fn begin_solve(&mut self) -> Work {
         let mut w = std::mem::take(&mut self.work);
         w.v = std::mem::take(&mut self.v);
         w.k_sum.fill(0.0);
-        if self.params.warm_start {
-            for (ks, kp) in w.k_sum.iter_mut().zip(warm) {
-                *ks = kp * WARM_START_FRACTION;
-            }
-            self.apply_stiffness(&w.k_sum, dt, &mut w.v);
-        }
         w
+    }
+
+    /// Applies the warm start of solve `which` (0: density, 1: divergence) to `w.v` and sets
+    /// `w.k_sum` to it. `total` is the last step's total stiffness; for
+    /// [`WarmStartScheme::ThesisGated`], `w.rate` holds the errors before the warm start and the
+    /// returned buffer the warm start applied (turned into the solve's own sum by
+    /// [`Dfsph::keep_solve_sum`]).
+    fn warm_start(&mut self, which: usize, w: &mut Work, total: &[f64], dt: f64) -> Vec<f64> {
+        let n = total.len();
+        let mut sums = std::mem::take(&mut self.solve_sums[which]);
+        match self.params.warm_start_scheme {
+            WarmStartScheme::HalfTotal => {
+                for (ks, kp) in w.k_sum.iter_mut().zip(total) {
+                    *ks = kp * WARM_START_FRACTION;
+                }
+            }
+            WarmStartScheme::ThesisGated => {
+                // A solve that never ran, or particles added or removed since: no warm start.
+                if sums.len() != n {
+                    sums.clear();
+                    sums.resize(n, 0.0);
+                }
+                for ((ks, c), r) in w.k_sum.iter_mut().zip(&mut sums).zip(&w.rate) {
+                    *ks = if *r > 0.0 { *c } else { 0.0 };
+                    *c = *ks;
+                }
+            }
+        }
+        self.apply_stiffness(&w.k_sum, dt, &mut w.v);
+        sums
+    }
+
+    /// Stores the solve's own sum (`k_sum` minus the warm start in `applied`) for the next
+    /// warm start of [`WarmStartScheme::ThesisGated`].
+    fn keep_solve_sum(&mut self, which: usize, k_sum: &[f64], mut applied: Vec<f64>) {
+        if self.params.warm_start_scheme == WarmStartScheme::ThesisGated
+            && applied.len() == k_sum.len()
+        {
+            for (c, k) in applied.iter_mut().zip(k_sum) {
+                *c = k - *c;
+            }
+            self.solve_sums[which] = applied;
+        }
     }
 
     /// One Jacobi update of a solve: `k_i = rate_i · factor · α_i`, applied to the velocities
@@ -1527,7 +1602,7 @@ impl Dfsph {
         let rho0 = p.rest_density;
         // κ is a pressure: reused as it is whatever the step (module docs, "Warm starts").
         let warm = std::mem::take(&mut self.particles.kappa);
-        let mut w = self.begin_solve(&warm, dt);
+        let mut w = self.begin_solve();
         let time = self.time;
         let poses: Vec<_> = self
             .boundaries
@@ -1535,34 +1610,16 @@ impl Dfsph {
             .map(|b| b.pose_at_step_end(time, dt))
             .collect();
         let linear = p.boundary_prediction == BoundaryPrediction::Linear;
+        let mut applied = Vec::new();
+        if p.warm_start {
+            if p.warm_start_scheme == WarmStartScheme::ThesisGated {
+                self.density_errors(&mut w, &poses, linear, dt);
+            }
+            applied = self.warm_start(0, &mut w, &warm, dt);
+        }
         let mut iter = 0;
         loop {
-            self.fluid_density_rate(&w.v, &mut w.rate);
-            // rate ← predicted density error ρ*/ρ0 − 1 ≥ 0.
-            let (x, at, dens) = (&self.particles.x, &self.at, &self.particles.density);
-            let (boundaries, poses, v) = (&self.boundaries, &poses[..], &w.v);
-            w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
-                let rho_f = dens[i] - at[i].rho;
-                let xp = x[i] + v[i] * dt;
-                let a = &at[i];
-                // Advected: maps are re-sampled at the advected position (boundaries advanced
-                // too), sampled boundaries extrapolated to first order. Linear: every boundary
-                // extrapolated to first order.
-                let rho_b = if linear {
-                    a.rho + dt * (v[i].dot(&a.grad) - a.rate)
-                } else {
-                    let mut rho_b =
-                        a.sampled_rho + dt * (v[i].dot(&a.sampled_grad) - a.sampled_rate);
-                    for (b, (rot, trans)) in boundaries.iter().zip(poses) {
-                        if b.sampled.is_none() {
-                            let local = rot.inverse_transform_vector(&(xp - trans));
-                            rho_b += b.map.get().density(&Point3::from(local));
-                        }
-                    }
-                    rho_b
-                };
-                *r = ((rho_f + dt * *r + rho_b) / rho0 - 1.0).max(0.0);
-            });
+            self.density_errors(&mut w, &poses, linear, dt);
             let avg = w.rate.iter().sum::<f64>() / n as f64;
             iter += 1;
             if (avg <= p.density_tolerance && iter > 2) || iter > p.max_iterations {
@@ -1573,8 +1630,45 @@ impl Dfsph {
         if !self.bodies.is_empty() {
             self.gather_impulses(&w.k_sum, dt);
         }
+        self.keep_solve_sum(0, &w.k_sum, applied);
         self.particles.kappa = self.end_solve(w, warm);
         iter - 1
+    }
+
+    /// `w.rate` ← the predicted density error `ρ*/ρ0 − 1 ≥ 0` of every particle at the
+    /// velocities `w.v` (Sect. 7.5: `ρ* = ρ_F + Δt Dρ_F/Dt + ρ_B*`).
+    fn density_errors(
+        &self,
+        w: &mut Work,
+        poses: &[(UnitQuaternion<f64>, Vector3<f64>)],
+        linear: bool,
+        dt: f64,
+    ) {
+        let rho0 = self.params.rest_density;
+        self.fluid_density_rate(&w.v, &mut w.rate);
+        let (x, at, dens) = (&self.particles.x, &self.at, &self.particles.density);
+        let (boundaries, v) = (&self.boundaries, &w.v);
+        w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
+            let rho_f = dens[i] - at[i].rho;
+            let xp = x[i] + v[i] * dt;
+            let a = &at[i];
+            // Advected: maps are re-sampled at the advected position (boundaries advanced
+            // too), sampled boundaries extrapolated to first order. Linear: every boundary
+            // extrapolated to first order.
+            let rho_b = if linear {
+                a.rho + dt * (v[i].dot(&a.grad) - a.rate)
+            } else {
+                let mut rho_b = a.sampled_rho + dt * (v[i].dot(&a.sampled_grad) - a.sampled_rate);
+                for (b, (rot, trans)) in boundaries.iter().zip(poses) {
+                    if b.sampled.is_none() {
+                        let local = rot.inverse_transform_vector(&(xp - trans));
+                        rho_b += b.map.get().density(&Point3::from(local));
+                    }
+                }
+                rho_b
+            };
+            *r = ((rho_f + dt * *r + rho_b) / rho0 - 1.0).max(0.0);
+        });
     }
 
     /// The divergence-free solver (Algorithm 6.2) on `self.v`; returns the iterations and the
@@ -1584,21 +1678,18 @@ impl Dfsph {
         let p = self.params;
         let rho0 = p.rest_density;
         let warm = std::mem::take(&mut self.particles.kappa_v);
-        let mut w = self.begin_solve(&warm, dt);
+        let mut w = self.begin_solve();
+        let mut applied = Vec::new();
+        if p.warm_start {
+            if p.warm_start_scheme == WarmStartScheme::ThesisGated {
+                self.divergence_errors(&mut w);
+            }
+            applied = self.warm_start(1, &mut w, &warm, dt);
+        }
         let mut iter = 0;
         let mut avg;
         loop {
-            self.fluid_density_rate(&w.v, &mut w.rate);
-            let (at, s, v) = (&self.at, &self.search, &w.v);
-            w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
-                let total = *r + v[i].dot(&at[i].grad) - at[i].rate;
-                // Only compression is corrected, and not at sparse free surfaces.
-                *r = if s.neighbors(i).len() < 20 {
-                    0.0
-                } else {
-                    total.max(0.0)
-                };
-            });
+            self.divergence_errors(&mut w);
             avg = w.rate.iter().sum::<f64>() / n as f64 * dt / rho0;
             iter += 1;
             if (avg <= p.divergence_tolerance && iter > 1) || iter > p.max_iterations {
@@ -1609,8 +1700,25 @@ impl Dfsph {
         if !self.bodies.is_empty() {
             self.gather_impulses(&w.k_sum, dt);
         }
+        self.keep_solve_sum(1, &w.k_sum, applied);
         self.particles.kappa_v = self.end_solve(w, warm);
         (iter - 1, avg)
+    }
+
+    /// `w.rate` ← the density change rate `max(Dρ/Dt, 0)` of every particle at the velocities
+    /// `w.v`, zero where a particle has fewer than 20 fluid neighbours (module docs, step 4).
+    fn divergence_errors(&self, w: &mut Work) {
+        self.fluid_density_rate(&w.v, &mut w.rate);
+        let (at, s, v) = (&self.at, &self.search, &w.v);
+        w.rate.par_iter_mut().enumerate().for_each(|(i, r)| {
+            let total = *r + v[i].dot(&at[i].grad) - at[i].rate;
+            // Only compression is corrected, and not at sparse free surfaces.
+            *r = if s.neighbors(i).len() < 20 {
+                0.0
+            } else {
+                total.max(0.0)
+            };
+        });
     }
 
     /// Spreads fluid that starts compressed (particles pushed out of a solid at set-up sit at
@@ -1682,6 +1790,7 @@ impl Dfsph {
         self.params.warm_start = warm_start;
         self.particles.kappa.iter_mut().for_each(|k| *k = 0.0);
         self.particles.kappa_v.iter_mut().for_each(|k| *k = 0.0);
+        self.solve_sums.iter_mut().for_each(Vec::clear);
         (steps, error)
     }
 
