@@ -730,9 +730,10 @@ pub struct Dfsph {
     /// Predicted velocities (between the solvers) and the solver buffers.
     v: Vec<Vector3<f64>>,
     work: Work,
-    /// The last solves' own sums `C` (density, divergence) for
+    /// The last density and divergence solves' own sums `C` for
     /// [`WarmStartScheme::ThesisGated`]; empty otherwise, or when the particles changed.
-    solve_sums: [Vec<f64>; 2],
+    density_sums: Vec<f64>,
+    divergence_sums: Vec<f64>,
     time: f64,
     steps: usize,
 }
@@ -767,7 +768,8 @@ impl Dfsph {
                 k: vec![0.0; n],
                 k_sum: vec![0.0; n],
             },
-            solve_sums: [Vec::new(), Vec::new()],
+            density_sums: Vec::new(),
+            divergence_sums: Vec::new(),
             params,
             particles,
             boundaries,
@@ -1358,7 +1360,7 @@ impl Dfsph {
             self.v = order.iter().map(|&i| v[i as usize]).collect();
             let at = std::mem::take(&mut self.at);
             self.at = order.iter().map(|&i| at[i as usize]).collect();
-            for sums in &mut self.solve_sums {
+            for sums in [&mut self.density_sums, &mut self.divergence_sums] {
                 if sums.len() == order.len() {
                     *sums = order.iter().map(|&i| sums[i as usize]).collect();
                 }
@@ -1530,14 +1532,12 @@ impl Dfsph {
         w
     }
 
-    /// Applies the warm start of solve `which` (0: density, 1: divergence) to `w.v` and sets
-    /// `w.k_sum` to it. `total` is the last step's total stiffness; for
-    /// [`WarmStartScheme::ThesisGated`], `w.rate` holds the errors before the warm start and the
-    /// returned buffer the warm start applied (turned into the solve's own sum by
-    /// [`Dfsph::keep_solve_sum`]).
-    fn warm_start(&mut self, which: usize, w: &mut Work, total: &[f64], dt: f64) -> Vec<f64> {
+    /// Applies a solve's warm start to `w.v` and sets `w.k_sum` to it. `total` is the last
+    /// step's total stiffness; for [`WarmStartScheme::ThesisGated`], `sums` is the last solve's
+    /// own sum, `w.rate` holds the errors before the warm start, and the returned buffer (`sums`
+    /// reused) the warm start applied, for [`Dfsph::solve_sum`].
+    fn warm_start(&self, w: &mut Work, total: &[f64], mut sums: Vec<f64>, dt: f64) -> Vec<f64> {
         let n = total.len();
-        let mut sums = std::mem::take(&mut self.solve_sums[which]);
         match self.params.warm_start_scheme {
             WarmStartScheme::HalfTotal => {
                 for (ks, kp) in w.k_sum.iter_mut().zip(total) {
@@ -1560,17 +1560,20 @@ impl Dfsph {
         sums
     }
 
-    /// Stores the solve's own sum (`k_sum` minus the warm start in `applied`) for the next
-    /// warm start of [`WarmStartScheme::ThesisGated`].
-    fn keep_solve_sum(&mut self, which: usize, k_sum: &[f64], mut applied: Vec<f64>) {
-        if self.params.warm_start_scheme == WarmStartScheme::ThesisGated
-            && applied.len() == k_sum.len()
+    /// The solve's own sum (`k_sum` minus the warm start in `applied`, reusing its buffer), the
+    /// next warm start of [`WarmStartScheme::ThesisGated`]; empty for the other scheme or when
+    /// no warm start was applied.
+    fn solve_sum(&self, k_sum: &[f64], mut applied: Vec<f64>) -> Vec<f64> {
+        if self.params.warm_start_scheme != WarmStartScheme::ThesisGated
+            || applied.len() != k_sum.len()
         {
-            for (c, k) in applied.iter_mut().zip(k_sum) {
-                *c = k - *c;
-            }
-            self.solve_sums[which] = applied;
+            applied.clear();
+            return applied;
         }
+        for (c, k) in applied.iter_mut().zip(k_sum) {
+            *c = k - *c;
+        }
+        applied
     }
 
     /// One Jacobi update of a solve: `k_i = rate_i · factor · α_i`, applied to the velocities
@@ -1615,7 +1618,8 @@ impl Dfsph {
             if p.warm_start_scheme == WarmStartScheme::ThesisGated {
                 self.density_errors(&mut w, &poses, linear, dt);
             }
-            applied = self.warm_start(0, &mut w, &warm, dt);
+            let sums = std::mem::take(&mut self.density_sums);
+            applied = self.warm_start(&mut w, &warm, sums, dt);
         }
         let mut iter = 0;
         loop {
@@ -1630,7 +1634,7 @@ impl Dfsph {
         if !self.bodies.is_empty() {
             self.gather_impulses(&w.k_sum, dt);
         }
-        self.keep_solve_sum(0, &w.k_sum, applied);
+        self.density_sums = self.solve_sum(&w.k_sum, applied);
         self.particles.kappa = self.end_solve(w, warm);
         iter - 1
     }
@@ -1684,7 +1688,8 @@ impl Dfsph {
             if p.warm_start_scheme == WarmStartScheme::ThesisGated {
                 self.divergence_errors(&mut w);
             }
-            applied = self.warm_start(1, &mut w, &warm, dt);
+            let sums = std::mem::take(&mut self.divergence_sums);
+            applied = self.warm_start(&mut w, &warm, sums, dt);
         }
         let mut iter = 0;
         let mut avg;
@@ -1700,7 +1705,7 @@ impl Dfsph {
         if !self.bodies.is_empty() {
             self.gather_impulses(&w.k_sum, dt);
         }
-        self.keep_solve_sum(1, &w.k_sum, applied);
+        self.divergence_sums = self.solve_sum(&w.k_sum, applied);
         self.particles.kappa_v = self.end_solve(w, warm);
         (iter - 1, avg)
     }
@@ -1790,7 +1795,8 @@ impl Dfsph {
         self.params.warm_start = warm_start;
         self.particles.kappa.iter_mut().for_each(|k| *k = 0.0);
         self.particles.kappa_v.iter_mut().for_each(|k| *k = 0.0);
-        self.solve_sums.iter_mut().for_each(Vec::clear);
+        self.density_sums.clear();
+        self.divergence_sums.clear();
         (steps, error)
     }
 
